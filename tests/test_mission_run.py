@@ -73,6 +73,20 @@ def test_wpl_110_waypoints_fly_the_same_flight(plan_run, tmp_path):
 
 
 @pytest.mark.stack
+def test_live_view_recording_of_a_mission_run(tmp_path):
+    rrd = tmp_path / "square.rrd"
+    proc = mission_run(EXAMPLES / "square.waypoints", "--out", tmp_path / "run", "--no-log", "--no-plots",
+                       "--rerun-save", rrd)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"quadsitl mission: rerun recording {rrd}" in proc.stdout
+    rerun = Path(sys.executable).parent / "rerun"
+    verify = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr
+    stats = subprocess.run([str(rerun), "rrd", "stats", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert "vehicle" in stats.stdout + stats.stderr
+
+
+@pytest.mark.stack
 def test_waypoint_inside_no_fly_zone_fails_naming_the_geofence(tmp_path):
     proc = mission_run(EXAMPLES / "square_nofly.plan", "--out", tmp_path, "--no-log", "--no-plots")
     assert proc.returncode == 1, proc.stdout + proc.stderr

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -407,6 +408,9 @@ def add_run_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("--no-plots", action="store_true", help="no PNG plots")
     q.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
     q.add_argument("--quiet", action="store_true", help="no progress line")
+    from quadsitl.log import live
+
+    live.add_arguments(q)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -426,8 +430,20 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
-    report = fly(scenario, mission, out, RunOptions(speed=args.speed, arm_at_s=args.arm_at, log=not args.no_log,
-                                                    plots=not args.no_plots, quiet=args.quiet))
+    from quadsitl.log import live
+    from quadsitl.log.recorders import RERUN_ENV
+
+    view = live.RunView(args, label="quadsitl mission") if live.wants_view(args) else None
+    if view:  # both processes of the flight stream to the viewer (or their parts of --rerun-save) through the env
+        os.environ[RERUN_ENV] = view.options_for(0).to_env()
+    try:
+        report = fly(scenario, mission, out, RunOptions(speed=args.speed, arm_at_s=args.arm_at,
+                                                        log=not args.no_log, plots=not args.no_plots,
+                                                        quiet=args.quiet))
+    finally:
+        if view:
+            os.environ.pop(RERUN_ENV, None)
+            view.finish()
     print(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0 if report["passed"] else 1
 

@@ -173,7 +173,8 @@ def part_path(save: str, recording_id: str, process: str) -> str:
 class RunView:
     """`quadsitl up --rerun*`: one viewer (or file) for every process of every vehicle, one recording per vehicle."""
 
-    def __init__(self, args: argparse.Namespace):
+    def __init__(self, args: argparse.Namespace, label: str = "quadsitl up"):
+        self.label = label  # who says so in the lines it prints
         self.save = getattr(args, "rerun_save", None)
         if self.save:
             check_save_path(self.save)
@@ -181,7 +182,7 @@ class RunView:
         if getattr(args, "rerun", False) or getattr(args, "rerun_web", False):
             self.viewer = Viewer(web=bool(args.rerun_web), port=args.rerun_port)
             if self.viewer.web_url:
-                print(f"quadsitl up: rerun web viewer at {self.viewer.web_url}", flush=True)
+                print(f"{self.label}: rerun web viewer at {self.viewer.web_url}", flush=True)
         self.parts: list[str] = []
 
     def options_for(self, instance: int) -> LiveOptions:
@@ -201,8 +202,8 @@ class RunView:
             if done.returncode == 0:
                 for p in parts:
                     Path(p).unlink()
-                print(f"quadsitl up: rerun recording {self.save}", flush=True)
+                print(f"{self.label}: rerun recording {self.save}", flush=True)
             else:
                 last = (done.stderr.strip().splitlines() or ["no message"])[-1]
-                print(f"quadsitl up: could not merge the rerun parts into {self.save} ({last}); they are kept: "
+                print(f"{self.label}: could not merge the rerun parts into {self.save} ({last}); they are kept: "
                       f"{' '.join(parts)}", file=sys.stderr, flush=True)
