@@ -11,6 +11,7 @@ import sys
 import time
 
 from quadsitl import options
+from quadsitl.mavlink import idle_step
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
@@ -41,8 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param-file", metavar="FILE", help="where changed parameters persist "
                    "(default ~/.local/state/quadsitl/params-instanceI.json, or $QUADSITL_STATE_DIR)")
     p.add_argument("--no-param-file", action="store_true", help="start from defaults and save nothing")
-    p.add_argument("--log-dir", metavar="DIR", help="where the MCAP log goes (default logs/)")
-    p.add_argument("--no-log", action="store_true", help="write no log")
+    options.add_log_arguments(p)
     p.add_argument("--stats", metavar="FILE", help="write frame and CPU statistics as JSON on exit")
     p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
 
@@ -80,6 +80,8 @@ class Autopilot:
         self.n = airframe.rotor_count
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
+        self.idle_hooks = []  # deferred work (logging): hook() does one piece, True if it did any
+        self._gcs_due_us = None  # the frame whose ground-link update is still to do
         self.load = 0.0  # share of wall time spent computing frames (SYS_STATUS.load)
         self.first_frame_cpu: float | None = None
         self.last_frame_cpu = 0.0
@@ -183,6 +185,7 @@ class Autopilot:
         if self.link_lost:
             self.link_lost = False
             self._link_back()
+        self._update_gcs()  # the last frame's, if the plant was quicker than our idle time
         if self.last_us is not None and t <= self.last_us:
             if self.last_answer:  # a resent frame: answer it again, change nothing
                 self.hil.send_bytes(self.last_answer)
@@ -206,7 +209,7 @@ class Autopilot:
         self.frames += 1
         self.failsafes.update(t)
         if self.gcs is not None:
-            self.gcs.update(t)
+            self._gcs_due_us = t  # telemetry and the ground links: while the plant steps (see _idle)
         for hook in self.frame_hooks:
             hook(self, t)
         if self._restart:
@@ -228,6 +231,21 @@ class Autopilot:
         elif c.armed:
             c.disarm(force=True, reason="simulator link was lost")
 
+    def _update_gcs(self) -> None:
+        if self._gcs_due_us is not None:
+            t, self._gcs_due_us = self._gcs_due_us, None
+            self.gcs.update(t)
+
+    def _idle(self) -> bool:
+        """One piece of deferred work (the frame's ground-link update first, then logging); False when none is left.
+
+        The answer to the plant leaves first; what does not change it waits for the time the plant steps, so in
+        lockstep it adds nothing to the frame."""
+        if self._gcs_due_us is not None:
+            self._update_gcs()
+            return True
+        return idle_step(self.idle_hooks)
+
     def run(self) -> None:
         hello_at = 0.0
         loss_s = self.params["COM_HIL_LOSS_T"]
@@ -239,7 +257,7 @@ class Autopilot:
             # in lockstep the next frame follows within microseconds of our answer: poll for it briefly rather than
             # sleep (waking from select costs ~80 µs on a VM); at real-time pace frames are ms apart: just sleep
             spin = LOCKSTEP_SPIN_S if self.frame_gap_wall < LOCKSTEP_GAP_S else 0.0
-            if self.hil.wait(0.05, spin=spin):
+            if self.hil.wait(0.05, spin=spin, idle=self._idle):
                 for msg, _ in self.hil.receive():
                     self.handle(msg)
             elif self.gcs is not None:

@@ -76,6 +76,7 @@ class VehicleSpec:
     truth_out: list[str] = field(default_factory=list)
     log_dir: str | None = None
     no_log: bool = False
+    log_rate: float | None = None  # None: the processes' default (options.DEFAULT_LOG_RATE_HZ)
     plant_args: list[str] = field(default_factory=list)
     autopilot_args: list[str] = field(default_factory=list)
     quiet: bool = False
@@ -133,7 +134,8 @@ class VehicleSpec:
     def _log_args(self) -> list[str]:
         if self.no_log:
             return ["--no-log"]
-        return ["--log-dir", self.log_dir] if self.log_dir else []
+        rate = ["--log-rate", repr(self.log_rate)] if self.log_rate is not None else []
+        return (["--log-dir", self.log_dir] if self.log_dir else []) + rate
 
 
 class VehicleProcesses:

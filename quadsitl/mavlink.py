@@ -81,6 +81,14 @@ def bind_udp(address: Address, what: str) -> socket.socket:
     return sock
 
 
+def idle_step(hooks) -> bool:
+    """Do one piece of deferred work from the first of `hooks` that has any (each hook() returns True if it did)."""
+    for hook in hooks:
+        if hook():
+            return True
+    return False
+
+
 class UdpLink:
     """One MAVLink endpoint over UDP."""
 
@@ -125,12 +133,22 @@ class UdpLink:
         except (BlockingIOError, ConnectionRefusedError, OSError):
             pass  # a UDP peer that is not there yet; MAVLink is lossy by design
 
-    def wait(self, timeout: float, spin: float = 0.0) -> bool:
+    def wait(self, timeout: float, spin: float = 0.0, idle=None) -> bool:
         """Wait until a datagram is readable or timeout seconds pass.
 
-        With `spin` > 0, first poll for that long, yielding the CPU between polls: in lockstep the peer answers within
-        microseconds, and waking a process that sleeps in select() costs ~80 µs on a virtual machine.
+        `idle()`, if given, is called first, again and again while nothing is readable and it returns True: deferred
+        work (logging) done in the time the peer computes. With `spin` > 0, then poll for that long, yielding the CPU
+        between polls: in lockstep the peer answers within microseconds, and waking a process that sleeps in select()
+        costs ~80 µs on a virtual machine.
         """
+        if idle is not None:
+            started = time.perf_counter()
+            while not self._poll.poll(0):
+                if not idle():
+                    break
+            else:
+                return True
+            timeout -= time.perf_counter() - started
         if spin > 0:
             end = time.perf_counter() + min(spin, timeout)
             poll = self._poll

@@ -94,5 +94,17 @@ def add_world_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-noise", action="store_true", help="noise-free sensors (the truth, at the sensor rates)")
 
 
+DEFAULT_LOG_RATE_HZ = 125.0  # every second 250 Hz frame: a rate controller's log without costing the run its pace
+
+
+def add_log_arguments(p: argparse.ArgumentParser, where: str = "the MCAP log goes") -> None:
+    p.add_argument("--log-dir", metavar="DIR", help=f"where {where} (default logs/)")
+    p.add_argument("--no-log", action="store_true", help="write no log")
+    p.add_argument("--log-rate", type=positive, default=DEFAULT_LOG_RATE_HZ, metavar="HZ",
+                   help="rate of the per-frame state records: plant truth and motors, autopilot estimate, control "
+                        f"and PID terms (default {DEFAULT_LOG_RATE_HZ:g}; the HIL rate or more: every frame); sensor "
+                        "samples and MAVLink messages are always logged whole")
+
+
 def is_lockstep(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "lockstep", False) or getattr(args, "speed", 1.0) is None)

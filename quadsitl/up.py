@@ -29,8 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where every vehicle sends GCS telemetry (default 14550, QGroundControl's)")
     p.add_argument("--mavlink", metavar="URL", action="append", default=[],
                    help="extra autopilot link (udpout:HOST:PORT, udpin:HOST:PORT)")
-    p.add_argument("--log-dir", metavar="DIR", help="where the MCAP logs go (default logs/)")
-    p.add_argument("--no-log", action="store_true", help="write no logs")
+    options.add_log_arguments(p, "the MCAP logs go")
     from quadsitl.log import live
 
     live.add_arguments(p, save_help="write the live view of every vehicle to one rerun recording")
@@ -56,7 +55,7 @@ def _specs(args: argparse.Namespace):
                            turbulence=args.turbulence, noise=not args.no_noise, duration=args.duration,
                            estimator=args.estimator, script=args.script, params=params,
                            extra_links=list(args.mavlink), log_dir=args.log_dir, no_log=args.no_log,
-                           gcs_port=args.gcs_port)
+                           log_rate=args.log_rate, gcs_port=args.gcs_port)
         check_udp_port_free(spec.sim_port, f"vehicle {i + 1} simulator")
         specs.append(spec)
     return specs

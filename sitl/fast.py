@@ -271,6 +271,39 @@ def advance(x, u, wind, n_steps, dt, t0, p, inertia, inertia_inv, drag, rpos, ra
     _derivative(x, u, wind, p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, socp, ocvp, work[0], y)
 
 
+@numba.njit(cache=True)
+def advance_blob(x, u, wind, n_steps, t0, blob, contact, work, y):
+    """advance() with every constant in one array (see pack_blob): each array argument costs ~0.1 µs to pass from
+    Python, and a 250 Hz frame calls this once for four steps of ~1 µs."""
+    n, m, k = int(blob[0]), int(blob[1]), int(blob[2])
+    dt = blob[3]
+    at = 4
+    p = blob[at:at + N_PARAMS]
+    at += N_PARAMS
+    inertia = blob[at:at + 9].reshape((3, 3))
+    inertia_inv = blob[at + 9:at + 18].reshape((3, 3))
+    drag = blob[at + 18:at + 21]
+    at += 21
+    rpos = blob[at:at + 3 * n].reshape((n, 3))
+    raxis = blob[at + 3 * n:at + 6 * n].reshape((n, 3))
+    reff = blob[at + 6 * n:at + 7 * n]
+    at += 7 * n
+    contacts = blob[at:at + 3 * m].reshape((m, 3))
+    at += 3 * m
+    socp, ocvp = blob[at:at + k], blob[at + k:at + 2 * k]
+    advance(x, u, wind, n_steps, dt, t0, p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, socp, ocvp,
+            contact, work, y)
+
+
+def pack_blob(dt: float, p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, socp, ocvp) -> np.ndarray:
+    """advance_blob's constants: counts (rotors, contact points, battery curve points), dt, then the arrays flat."""
+    parts = [np.array([len(rpos), len(contacts), len(socp), dt], dtype=float), p, inertia.ravel(),
+             inertia_inv.ravel(), np.asarray(drag, dtype=float).ravel(), rpos.ravel(), raxis.ravel(), reff,
+             contacts.ravel(), socp, ocvp]
+    assert parts[4].size == 3 and len(p) == N_PARAMS and len(socp) == len(ocvp)
+    return np.concatenate(parts)
+
+
 def pack_parameters(model) -> np.ndarray:
     """The scalar parameter vector of a PlantModel, in the index order above."""
     a, env, bat = model.airframe, model.environment, model.battery
@@ -295,14 +328,17 @@ class FastStepper:
 
     def __init__(self, model, dt: float):
         self.dt = dt
-        self.p = pack_parameters(model)
-        self.rotor_efficiency = np.ones(model.layout.rotors)  # faults scale a rotor's thrust and torque
-        self.arrays = (
-            np.ascontiguousarray(model.inertia), np.ascontiguousarray(model.inertia_inv),
-            np.ascontiguousarray(model.drag), np.ascontiguousarray(model.rotor_positions),
-            np.ascontiguousarray(model.spin_axes), self.rotor_efficiency, np.ascontiguousarray(model.contacts),
-            np.array(model.battery.soc_points, dtype=float), np.array(model.battery.ocv_per_cell_V, dtype=float),
-        )
+        n = model.layout.rotors
+        self.blob = pack_blob(dt, pack_parameters(model), np.ascontiguousarray(model.inertia),
+                              np.ascontiguousarray(model.inertia_inv), model.drag,
+                              np.ascontiguousarray(model.rotor_positions), np.ascontiguousarray(model.spin_axes),
+                              np.ones(n), np.ascontiguousarray(model.contacts),
+                              np.array(model.battery.soc_points, dtype=float),
+                              np.array(model.battery.ocv_per_cell_V, dtype=float))
+        # views into the blob for what changes during a run
+        self.p = self.blob[4:4 + N_PARAMS]
+        start = 4 + N_PARAMS + 21 + 6 * n
+        self.rotor_efficiency = self.blob[start:start + n]  # faults scale a rotor's thrust and torque
         self.work = np.zeros((5, model.layout.state_size))
         self.y = np.zeros(model.layout.output_size)
 
@@ -314,6 +350,6 @@ class FastStepper:
         self.p[RB] = ohm
 
     def advance(self, x, u, wind, n_steps, t0, contact):
-        advance(x, np.asarray(u, dtype=float), np.asarray(wind, dtype=float), n_steps, self.dt, t0, self.p,
-                *self.arrays, contact, self.work, self.y)
+        advance_blob(x, np.asarray(u, dtype=float), wind, n_steps, t0, self.blob, contact,
+                     self.work, self.y)
         return self.y.copy()

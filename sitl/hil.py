@@ -27,7 +27,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl.geodesy import GeoPoint
-from quadsitl.mavlink import Address, UdpLink
+from quadsitl.mavlink import Address, UdpLink, idle_step
 from quadsitl.rotations import quat_to_dcm
 from sitl.sensors import SensorSuite, Truth
 from sitl.vehicle import Plant
@@ -109,6 +109,7 @@ class HilServer:
                             remote=config.peer, learn_peer=config.peer is None, tap=tap)
         self.observers = UdpLink("truth", config.sysid, PLANT_COMPID) if config.observers else None
         self.frame_hooks: list = []  # called once per frame as hook(server, sensor frame), before the physics step
+        self.idle_hooks: list = []  # deferred work (logging): hook() does one piece, True if it did any
         physics_rate = 1.0 / plant.dt
         ratio = physics_rate / config.hil_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
@@ -269,6 +270,10 @@ class HilServer:
         return True
 
     # --- the loop ------------------------------------------------------------------------------------------------
+    def idle(self) -> bool:
+        """One piece of deferred work (logging); False when there is none."""
+        return idle_step(self.idle_hooks)
+
     def _lose_link(self, why: str) -> None:
         if not self.lost:
             self.lost = True
@@ -305,7 +310,7 @@ class HilServer:
                 # handshake: the peer may have come up after our first frame; resend it unchanged
                 self.link.send_bytes(frame_bytes)
                 resend_at = now + HANDSHAKE_RESEND_S
-            self.link.wait(min(0.005, max(resend_at - now, 0.0)), spin=LOCKSTEP_SPIN_S)
+            self.link.wait(min(0.005, max(resend_at - now, 0.0)), spin=LOCKSTEP_SPIN_S, idle=self.idle)
 
     def run(self) -> HilStats:
         c, stats = self.c, self.stats
@@ -324,6 +329,8 @@ class HilServer:
                 frame_bytes = self._send_frame() if self.link.remote is not None else b""
                 if self.frame is None:
                     self.frame = self.sensors.sample(self.truth())
+                # the air over the coming step depends on time and height only: work it out while the autopilot does
+                self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
                 if c.lockstep and not self.lost:
                     self._wait_for_answer(frame_bytes)
                     if self.lost:
@@ -336,7 +343,6 @@ class HilServer:
                             self._lose_link(f"nothing for {c.link_timeout_s:g} s of sim time")
                 for hook in self.frame_hooks:
                     hook(self, self.frame)
-                self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
                 self.plant.set_command(self._effective_command())
                 self.plant.step(self.steps_per_frame, self.wind_ned)
                 self.time_us += self.frame_us
@@ -345,6 +351,8 @@ class HilServer:
                     speed = c.speed if not c.lockstep else 1.0
                     target = pace_origin[0] + (self.time_us - pace_origin[1]) * 1e-6 / speed
                     now = time.monotonic()
+                    while target > now and self.idle():  # deferred work first, in the time the pace leaves
+                        now = time.monotonic()
                     if target > now:
                         time.sleep(target - now)
                         now = time.monotonic()

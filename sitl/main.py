@@ -41,8 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--inertia-scale", type=options.positive, default=1.0, metavar="X",
                    help="multiply the airframe's inertia tensor by X (default 1)")
     p.add_argument("--stats", metavar="FILE", help="write timing statistics as JSON on exit")
-    p.add_argument("--log-dir", metavar="DIR", help="where the MCAP log goes (default logs/)")
-    p.add_argument("--no-log", action="store_true", help="write no log")
+    options.add_log_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no status lines")
     from quadsitl.log import live
 

@@ -29,6 +29,7 @@ from tools.simulation import Simulation
 pytestmark = pytest.mark.stack
 RERUN = str(Path(sys.executable).with_name("rerun"))
 FRAME_HZ = 250.0
+STATE_HZ = 125.0  # truth, motors, estimate, control, PID: quadsitl.options.DEFAULT_LOG_RATE_HZ
 
 
 def quadsitl(*args, check=True, timeout=120):
@@ -82,9 +83,12 @@ def test_plant_channels_have_their_rates_and_decode(plant_log):
     summary, topics = plant_log
     assert summary is not None and summary.statistics.message_count == sum(len(v) for v in topics.values())
     frames = len(topics["/mavlink/hil/out/HIL_SENSOR"])
-    for topic in ("/plant/truth", "/plant/motors", "/plant/sensors"):
-        assert frames - 1 <= len(topics[topic]) <= frames, topic  # one per frame (the last may be cut by the stop)
-        assert _rate(topics[topic]) == pytest.approx(FRAME_HZ, rel=1e-3), topic
+    assert frames - 1 <= len(topics["/plant/sensors"]) <= frames  # every frame (the last may be cut by the stop)
+    assert _rate(topics["/plant/sensors"]) == pytest.approx(FRAME_HZ, rel=1e-3)
+    for topic in ("/plant/truth", "/plant/motors"):  # every second frame, the same ones
+        assert abs(len(topics[topic]) - frames / 2) <= 1, topic
+        assert _rate(topics[topic]) == pytest.approx(STATE_HZ, rel=1e-3), topic
+    assert [t for t, _ in topics["/plant/truth"]] == [t for t, _ in topics["/plant/motors"]]
     for topic in ("/plant/battery", "/plant/wind", "/plant/tf", "/plant/pose"):
         assert _rate(topics[topic]) == pytest.approx(FRAME_HZ / 5, rel=1e-3), topic
     assert _rate(topics["/plant/gps"]) == pytest.approx(10.0, rel=0.02)
@@ -134,7 +138,7 @@ def test_sensor_frames_are_what_the_mavlink_frames_carried(plant_log):
 def test_foxglove_pose_follows_the_truth(plant_log):
     _, topics = plant_log
     truth = dict(topics["/plant/truth"])
-    for t, tf in topics["/plant/tf"][::100]:
+    for t, tf in [(t, tf) for t, tf in topics["/plant/tf"] if t in truth][::20]:
         assert tf.parent_frame_id == "ned" and tf.child_frame_id == "base_link"
         assert tf.timestamp.seconds * 1_000_000 + tf.timestamp.nanos // 1000 == t
         assert [tf.translation.x, tf.translation.y, tf.translation.z] == list(truth[t].position_ned)
@@ -143,11 +147,13 @@ def test_foxglove_pose_follows_the_truth(plant_log):
 
 def test_autopilot_channels(autopilot_log, plant_log):
     summary, topics = autopilot_log
-    frames = len(plant_log[1]["/plant/truth"])
-    for topic in ("/autopilot/estimate", "/autopilot/control", "/autopilot/pid", "/mavlink/hil/in/HIL_SENSOR",
-                  "/mavlink/hil/out/HIL_ACTUATOR_CONTROLS"):
+    frames = len(plant_log[1]["/plant/sensors"])
+    for topic in ("/mavlink/hil/in/HIL_SENSOR", "/mavlink/hil/out/HIL_ACTUATOR_CONTROLS"):
         assert abs(len(topics[topic]) - frames) <= 2, topic
         assert _rate(topics[topic]) == pytest.approx(FRAME_HZ, rel=2e-3), topic
+    for topic in ("/autopilot/estimate", "/autopilot/control", "/autopilot/pid"):
+        assert abs(len(topics[topic]) - frames / 2) <= 2, topic
+        assert _rate(topics[topic]) == pytest.approx(STATE_HZ, rel=2e-3), topic
     assert 10.0 <= _rate(topics["/autopilot/status"]) < 12.0
     texts = [m.text for _, m in topics["/autopilot/events"]]
     assert "Armed" in texts and "Landing detected" in texts and "Mode LAND" in texts
@@ -305,7 +311,7 @@ def test_log_info_summarizes_the_flight(flight, plant_log):
     truth = [m for _, m in plant_log[1]["/plant/truth"]]
     assert info["max_altitude_m"] == pytest.approx(max(-m.position_ned[2] for m in truth))
     assert 10.0 < info["distance_m"] < 25.0  # 5 up, 10 across, 5 down, and the settling
-    in_air = sum(not m.on_ground for m in truth) / FRAME_HZ
+    in_air = sum(not m.on_ground for m in truth) / STATE_HZ
     assert info["flight_time_s"] == pytest.approx(in_air, abs=0.05)
     assert info["channels"]["/plant/truth"] == len(truth)
     assert info["battery_used_mAh"] > 0 and info["failsafes"] == []

@@ -132,3 +132,13 @@ def test_mavlink_records_encode_as_protobuf_would_for_every_message_type():
             expected = reference_record(pb_class, cls, raw, msg).SerializeToString()
             decoded = pb_class.FromString(encoder.encode(raw, msg))
             assert decoded.SerializeToString() == expected, cls.msgname
+
+
+def test_the_log_format_doc_holds_the_generated_channel_tables():
+    """docs/log-format.md's tables are `python -m quadsitl.log.schema --markdown`: regenerate them when the table changes."""
+    from pathlib import Path
+
+    from quadsitl.log.schema import markdown
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "log-format.md").read_text()
+    assert markdown() in doc

@@ -19,7 +19,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
     observer = UdpLink("truth", 255, 1, local=("127.0.0.1", 0))
     spec = VehicleSpec(speed=1.0, seed=2, script="arm; takeoff 3", simulator_port=free_udp_port(),
                        gcs_port=free_udp_port(), api_port=free_udp_port(), log_dir=str(tmp_path), quiet=True,
-                       truth_out=[f"127.0.0.1:{observer.local[1]}"])
+                       truth_out=[f"127.0.0.1:{observer.local[1]}"], log_rate=250.0)  # every frame
     procs = VehicleProcesses(spec, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).start()
     last_us = 0
     try:

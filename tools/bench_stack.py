@@ -1,8 +1,9 @@
 """The two processes together: lockstep throughput and CPU per sim second, logging overhead, and 1× pacing.
 
 Runs the default vehicle (HIL 250 Hz, physics 1 kHz, sensor noise on) flying a script (takeoff, a goto, hold) in
-lockstep for 60 s of sim time, without and with logging, then for 60 s at 1× (`--quick`: 20 s and 10 s). Figures come
-from the processes' own statistics (`--stats`), counted from the first answered frame, so start-up does not count.
+lockstep for 60 s of sim time, without and with logging (three times each, in turn; the best of each counts), then
+for 60 s at 1× (`--quick`: 20 s and 10 s). Figures come from the processes' own statistics (`--stats`), counted from
+the first answered frame, so start-up does not count.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import time
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="20 s lockstep runs and a 10 s 1× run")
     p.add_argument("--seconds", type=float, default=None, help="sim seconds of each lockstep run (default 60)")
+    p.add_argument("--repeats", type=int, default=3, help="lockstep runs without and with logging, taken in turn; "
+                                                          "the best of each counts (default 3)")
 
 
 SCRIPT = "arm; takeoff 10; goto 30 0 -10; goto 30 30 -15; hold 1000"
@@ -49,11 +52,18 @@ def run(args: argparse.Namespace) -> dict:
     seconds = args.seconds or (20.0 if args.quick else 60.0)
     if not seconds > 0:
         raise UserError(f"--seconds {seconds}: expected a positive number")
+    if args.repeats < 1:
+        raise UserError(f"--repeats {args.repeats}: expected at least 1")
     realtime_seconds = 10.0 if args.quick else 60.0
     with tempfile.TemporaryDirectory(prefix="quadsitl-bench-") as work:
-        bare = _run(seconds, True, None, work, "lockstep")
-        logged = _run(seconds, True, os.path.join(work, "logs"), work, "lockstep-logged")
+        # without and with logging in turn, best of each: the machines are shared, and a neighbour's burst in one
+        # run would otherwise pass for the cost of logging
+        bare_runs, logged_runs = [], []
+        for k in range(args.repeats):
+            bare_runs.append(_run(seconds, True, None, work, f"lockstep-{k}"))
+            logged_runs.append(_run(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}"))
         paced = _run(realtime_seconds, False, None, work, "realtime")
+    bare, logged = (max(runs, key=lambda r: r["plant"]["realtime_factor"]) for runs in (bare_runs, logged_runs))
 
     def cpu_per_sim_s(r):
         return (r["plant"]["cpu_s"] + r["autopilot"]["cpu_s"]) / max(r["plant"]["paired_sim_s"], 1e-9)
@@ -62,6 +72,7 @@ def run(args: argparse.Namespace) -> dict:
     p = paced["plant"]
     return {
         "sim_seconds_lockstep": seconds,
+        "lockstep_runs_each": args.repeats,
         "realtime_factor_lockstep": rtf,
         "cpu_s_per_sim_s_lockstep": cpu_per_sim_s(bare),
         "answer_wait_p50_us": bare["plant"]["answer_wait_p50_us"],

@@ -1,16 +1,15 @@
 """A MAVLink message as a flight-log record (schema `mavlink.NAME`, schema.py): the raw frame, its header, every field.
 
 `reference_record` builds the record as the protobuf class the schema generates: the definition. `RecordEncoder` writes
-the same record's protobuf wire bytes directly, with one precompiled struct per run of fixed-width fields, because the
-protobuf path costs ~5 µs a message and the HIL link alone logs a few per 250 Hz frame. The bytes are a valid encoding
-of the same message (fields in number order; zeros of fixed-width fields written rather than skipped, which protobuf
-allows and decodes the same): tests/test_logging_format.py decodes both for every field type and finds them equal.
+the same record's protobuf wire bytes directly, from one generated function per message class, because the protobuf
+path costs ~5 µs a message and the HIL link alone logs a few per 250 Hz frame. The bytes are a valid encoding of the
+same message (fields in number order; zeros written rather than skipped, which protobuf allows and decodes the same): tests/test_logging_format.py decodes both for every field type and finds them equal.
 """
 
 from __future__ import annotations
 
+import keyword
 import struct
-from operator import attrgetter
 
 from quadsitl.log.schema import MAVLINK_HEADER, mavlink_fields
 
@@ -54,107 +53,88 @@ def reference_record(pb_class, msg_class, raw: bytes, msg):
 
 
 class RecordEncoder:
-    """The protobuf bytes of one pymavlink message class's records, without building protobuf messages."""
+    """The protobuf bytes of one pymavlink message class's records, without building protobuf messages.
+
+    One function is generated per class, `lambda raw, m, h: b"".join([...])`, with the record's fields in number
+    order: the raw frame and header varints, runs of fixed-width scalars in one precompiled struct each (tags as
+    constants), varints, strings and arrays through the helpers below. Written zeros decode like skipped ones."""
 
     def __init__(self, msg_class):
-        self.steps = []  # each appends its field(s) to the record's parts, in field-number order
-        run: list[tuple[int, str, str, int]] = []  # consecutive fixed-width scalars: number, name, struct code, wire
+        def constant(value) -> str:
+            key = f"_c{len(env)}"
+            env[key] = value
+            return key
+
+        env = {"varint": varint, "_string": _string_field, "_varints": _varint_array, "_RAW": _RAW_TAG}
+        # a byte's field (tag and varint) is a table lookup: no call for the header and the uint8_t fields
+        parts = ["_RAW, varint(len(raw)), raw", f"{constant(_byte_fields(2))}[h.srcSystem]",
+                 f"{constant(_byte_fields(3))}[h.srcComponent]", f"{constant(_byte_fields(4))}[h.seq]"]
+        run: list[tuple[bytes, str, str]] = []  # consecutive fixed-width scalars: tag, struct code, attribute
+
+        def end_run() -> None:
+            if run:
+                layout = struct.Struct("<" + "".join(f"{len(tag)}s{code}" for tag, code, _ in run))
+                args = ", ".join(f"{constant(tag)}, {attr}" for tag, _, attr in run)
+                parts.append(f"{constant(layout.pack)}({args})")
+                run.clear()
+
         first = len(MAVLINK_HEADER) + 1
         lengths = dict(zip(msg_class.ordered_fieldnames, msg_class.array_lengths))
+        ctypes = dict(zip(msg_class.fieldnames, msg_class.fieldtypes))
         for number, (name, kind, ptype) in enumerate(mavlink_fields(msg_class), start=first):
+            attr = f"m.{name}" if name.isidentifier() and not keyword.iskeyword(name) else f"getattr(m, {name!r})"
             base = ptype.removesuffix("[]")
             if kind == "scalar" and base in FIXED:
-                run.append((number, name, *FIXED[base]))
+                code, wire_type = FIXED[base]
+                run.append((_tag(number, wire_type), code, attr))
                 continue
-            self._end_run(run)
-            run = []
-            if kind == "scalar":
-                self.steps.append(self._scalar(number, name))
+            end_run()
+            if kind == "scalar" and ctypes[name] == "uint8_t":
+                parts.append(f"{constant(_byte_fields(number))}[{attr}]")
+            elif kind == "scalar":
+                parts.append(f"{constant(_tag(number, VARINT))} + varint({attr})")
             elif kind == "string":
-                self.steps.append(self._string(number, name))
+                parts.append(f"_string({constant(_tag(number, LENGTH))}, {attr})")
             elif base in FIXED:
-                self.steps.append(self._fixed_array(number, name, FIXED[base][0], lengths[name]))
+                parts.append(f"{constant(_fixed_array(number, FIXED[base][0], lengths[name]))}({attr})")
             else:
-                self.steps.append(self._varint_array(number, name))
-        self._end_run(run)
-
-    def _end_run(self, run) -> None:
-        """One struct for a run of fixed-width scalars: tag, value, tag, value, ... (zeros written, not skipped)."""
-        if not run:
-            return
-        template, codes = [], "<"
-        for number, _, code, wire_type in run:
-            tag = _tag(number, wire_type)
-            template += [tag, None]
-            codes += f"{len(tag)}s{code}"
-        layout = struct.Struct(codes)
-        getter = attrgetter(*(name for _, name, _, _ in run)) if len(run) > 1 else None
-        name = run[0][1]
-
-        def step(msg, parts):
-            args = template.copy()
-            args[1::2] = getter(msg) if getter else (getattr(msg, name),)
-            parts.append(layout.pack(*args))
-        self.steps.append(step)
-
-    @staticmethod
-    def _scalar(number: int, name: str):
-        tag = _tag(number, VARINT)
-
-        def step(msg, parts):
-            value = getattr(msg, name)
-            if value:
-                parts += (tag, varint(value))
-        return step
-
-    @staticmethod
-    def _string(number: int, name: str):
-        tag = _tag(number, LENGTH)
-
-        def step(msg, parts):
-            data = _strings(getattr(msg, name)).encode()
-            if data:
-                parts += (tag, varint(len(data)), data)
-        return step
-
-    @staticmethod
-    def _fixed_array(number: int, name: str, code: str, length: int):
-        tag = _tag(number, LENGTH)
-        layout = struct.Struct(f"<{length}{code}")
-        prefix = tag + varint(layout.size)
-
-        def step(msg, parts):
-            values = getattr(msg, name)
-            if len(values) == length:
-                parts += (prefix, layout.pack(*values))
-            elif values:
-                data = struct.pack(f"<{len(values)}{code}", *values)
-                parts += (tag, varint(len(data)), data)
-        return step
-
-    @staticmethod
-    def _varint_array(number: int, name: str):
-        tag = _tag(number, LENGTH)
-
-        def step(msg, parts):
-            data = b"".join(varint(v) for v in getattr(msg, name))
-            if data:
-                parts += (tag, varint(len(data)), data)
-        return step
+                parts.append(f"_varints({constant(_tag(number, LENGTH))}, {attr})")
+        end_run()
+        self._encode = eval(f"lambda raw, m, h: b''.join([{', '.join(parts)}])", env)  # noqa: S307 (generated above)
 
     def encode(self, raw: bytes, msg) -> bytes:
         """The record of msg (pymavlink message) sent or received as the frame raw."""
-        header = msg.get_header()
-        parts = [_RAW_TAG, varint(len(raw)), raw] if raw else []
-        if header.srcSystem:
-            parts += (_SYSTEM_TAG, varint(header.srcSystem))
-        if header.srcComponent:
-            parts += (_COMPONENT_TAG, varint(header.srcComponent))
-        if header.seq:
-            parts += (_SEQ_TAG, varint(header.seq))
-        for step in self.steps:
-            step(msg, parts)
-        return b"".join(parts)
+        return self._encode(raw, msg, msg.get_header())
+
+
+def _byte_fields(number: int) -> list[bytes]:
+    """Field `number`'s bytes (tag and varint) for each value 0..255."""
+    tag = _tag(number, VARINT)
+    return [tag + varint(v) for v in range(256)]
+
+
+def _string_field(tag: bytes, value) -> bytes:
+    data = _strings(value).encode()
+    return tag + varint(len(data)) + data
+
+
+def _fixed_array(number: int, code: str, length: int):
+    """The packed field of a float/double array, from a struct of its full length (any other length also works)."""
+    tag = _tag(number, LENGTH)
+    layout = struct.Struct(f"<{length}{code}")
+    prefix = tag + varint(layout.size)
+
+    def encode(values) -> bytes:
+        if len(values) == length:
+            return prefix + layout.pack(*values)
+        data = struct.pack(f"<{len(values)}{code}", *values)
+        return tag + varint(len(data)) + data
+    return encode
+
+
+def _varint_array(tag: bytes, values) -> bytes:
+    data = b"".join(varint(v) for v in values)
+    return tag + varint(len(data)) + data
 
 
 _RAW_TAG, _SYSTEM_TAG, _COMPONENT_TAG, _SEQ_TAG = _tag(1, LENGTH), _tag(2, VARINT), _tag(3, VARINT), _tag(4, VARINT)

@@ -27,6 +27,7 @@ from mcap.writer import MCAP0_MAGIC
 
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)
 
 
 def _message_index(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
@@ -89,21 +90,20 @@ class LeanWriter:
     # --- the hot path -----------------------------------------------------------------------------------------
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
         chunk = self._chunk
-        self._index[channel_id].append((log_time, len(chunk)))
-        chunk += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
+        self._index[channel_id].append((log_time, len(chunk)))  # counts and the chunk's time range: at its end
+        chunk += _MESSAGE.pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
                                publish_time)
         chunk += data
-        self._counts[channel_id] += 1
-        if self._chunk_start is None or log_time < self._chunk_start:
-            self._chunk_start = log_time
-        if self._chunk_end is None or log_time > self._chunk_end:
-            self._chunk_end = log_time
         if len(chunk) >= self.chunk_size:
             self._finish_chunk()
 
     def _finish_chunk(self) -> None:
         if not self._chunk:
             return
+        for channel_id, entries in self._index.items():
+            self._counts[channel_id] += len(entries)
+        times = [t for entries in self._index.values() for t, _ in entries]
+        self._chunk_start, self._chunk_end = min(times), max(times)
         raw = bytes(self._chunk)
         compressed = self._zstd.compress(raw)
         chunk = Chunk(compression="zstd", data=compressed, message_start_time=self._chunk_start,

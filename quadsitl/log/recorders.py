@@ -1,14 +1,18 @@
 """What the plant and the autopilot record each frame, into a FlightLog and/or a live rerun view.
 
-Both processes run at 250 Hz in lockstep, so the work here is kept off the critical path where the protocol allows:
+Both processes run at 250 Hz in lockstep, so the work here is kept off the critical path:
 
-- plant: a frame hook (before the physics step, while the autopilot waits) only takes a snapshot; the snapshot and the
-  MAVLink messages of the frame are encoded when the next HIL_SENSOR has left, i.e. while the autopilot computes.
-- autopilot: the frame hook runs after HIL_ACTUATOR_CONTROLS has left, while the plant steps; incoming messages are only
-  queued by the link tap and encoded there too.
+- at the frame, a recorder only takes a snapshot: the plant keeps references to the frame's state (copies the
+  physics does not touch again), the autopilot packs its records (`FlatEncoder`, ~2 µs each) and the link taps queue
+  the MAVLink messages as they pass;
+- the rest (MAVLink records, the plant's records, writing to the file) is done one item at a time by `idle()`, which
+  the process calls while it waits for its peer (`UdpLink.wait(idle=...)`): the work fills the time the other process
+  computes instead of adding to it. The queue is bounded (MAX_QUEUE): a process with no time to spare records in line,
+  so a run never holds more than a fraction of a second of unwritten data.
 
 `attach_plant_log(server, args)` and `attach_autopilot_log(autopilot, args)` wire a recorder to a process and return
-a closer to call on the way out (it finishes the file). `tap_link(recorder, link)` hooks any further UdpLink.
+a closer to call on the way out (it drains the queue and finishes the file). `tap_link(recorder, link)` hooks any
+further UdpLink.
 """
 
 from __future__ import annotations
@@ -17,8 +21,12 @@ import json
 import math
 import os
 import sys
+from collections import deque
 from typing import Callable
 
+from quadsitl.log.flat import FlatEncoder
+from quadsitl.options import DEFAULT_LOG_RATE_HZ
+from sitl.sensors.base import Schedule
 from quadsitl.log.schema import schemas
 from quadsitl.log.writer import FlightLog, log_path, run_metadata
 
@@ -26,6 +34,7 @@ POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz
 STATUS_PERIOD_US = 100_000
 HIL_SENSOR_ID = 107
 RUN_STAMP_ENV = "QUADSITL_RUN_STAMP"  # set by `quadsitl up`, so both processes' files share one name
+MAX_QUEUE = 512  # queued items (records or MAVLink messages) before a recorder writes in line
 RERUN_ENV = "QUADSITL_RERUN"  # set by `quadsitl up --rerun*`: JSON {"url", "recording_id"} of the live view
 
 
@@ -52,6 +61,59 @@ class Sink:
                 pass
         return emit
 
+    def record(self, topic: str, encoder: FlatEncoder, later: "WorkQueue | None" = None
+               ) -> Callable[[int, list], None]:
+        """emit(t_us, values): one flat-encoded record (see FlatEncoder) to the log, and decoded to the view.
+
+        With `later`, the record is packed at once (its values are this instant's) and written from that queue."""
+        ch = self.log.channel(topic, f"quadsitl.{encoder.schema}") if self.log else None
+        view, decode, encode = self.view, encoder.message_class.FromString, encoder.encode
+        write = ch.write_bytes if ch else None
+        if write and later:
+            put = later.put
+
+            def to_log(t_us, data):
+                put(write, t_us, data)
+        else:
+            to_log = write
+        if to_log and not view:
+            def emit(t_us, values):
+                to_log(t_us, encode(values))
+        else:
+            def emit(t_us, values):
+                data = encode(values)
+                if to_log:
+                    to_log(t_us, data)
+                if view:
+                    view.add(topic, t_us, decode(data))
+        return emit
+
+
+class WorkQueue:
+    """A recorder's deferred work: calls done one per idle() call, or all at once when too many wait."""
+
+    def __init__(self):
+        self.items: deque = deque()
+
+    def put(self, fn: Callable, *args) -> None:
+        """fn(*args), later."""
+        self.items.append((fn, args))
+        if len(self.items) > MAX_QUEUE:
+            self.drain()
+
+    def idle(self) -> bool:
+        """Do one item; True if one was done (the caller may call again while it has time)."""
+        if not self.items:
+            return False
+        fn, args = self.items.popleft()
+        fn(*args)
+        return True
+
+    def drain(self) -> None:
+        while self.items:
+            fn, args = self.items.popleft()
+            fn(*args)
+
 
 def _foxglove(name: str):
     from importlib import import_module
@@ -60,102 +122,81 @@ def _foxglove(name: str):
 
 
 class PlantRecorder:
-    def __init__(self, server, sink: Sink):
+    def __init__(self, server, sink: Sink, log_rate: float = DEFAULT_LOG_RATE_HZ):
         from sitl.state import POS, QUAT, RATE, VEL
 
         self.server, self.sink = server, sink
         plant = server.plant
         layout = plant.layout
+        n = plant.model.airframe.rotor_count
         self._x_slices = (POS, VEL, QUAT, RATE, layout.rotor_speeds)
         self._y_slices = (layout.motor_voltage(), layout.motor_current(), layout.rotor_thrust(),
                           layout.rotor_torque())
         self._charge = layout.charge
-        s = schemas()
-        self.truth, self.motors = s.message_class("quadsitl.PlantTruth")(), s.message_class("quadsitl.Motors")()
-        self.battery, self.wind = s.message_class("quadsitl.Battery")(), s.message_class("quadsitl.Wind")()
-        self.sensors, self.gps = s.message_class("quadsitl.SensorFrame")(), s.message_class("quadsitl.GpsSample")()
+        three = dict.fromkeys(("position_ned", "velocity_ned", "body_rates", "acceleration_ned",
+                               "specific_force_body", "accel", "gyro", "mag", "vel_ned", "wind_ned"), 3)
+        rotors = dict.fromkeys(("command", "voltage_V", "current_A", "speed_rad_s", "thrust_N", "torque_N_m"), n)
+        rec = sink.record
+        self.w_truth = rec("/plant/truth", FlatEncoder("PlantTruth", {**three, "attitude_q": 4}))
+        self.w_motors = rec("/plant/motors", FlatEncoder("Motors", rotors))
+        self.w_battery = rec("/plant/battery", FlatEncoder("Battery"))
+        self.w_wind = rec("/plant/wind", FlatEncoder("Wind", three))
+        self.w_sensors = rec("/plant/sensors", FlatEncoder("SensorFrame", three))
+        self.w_gps = rec("/plant/gps", FlatEncoder("GpsSample", three))
         FrameTransform, PoseInFrame = _foxglove("FrameTransform"), _foxglove("PoseInFrame")
         self.tf = FrameTransform(parent_frame_id="ned", child_frame_id="base_link")
         self.pose = PoseInFrame(frame_id="ned")
-        ch = sink.channel
-        self.w_truth, self.w_motors = ch("/plant/truth", "quadsitl.PlantTruth"), ch("/plant/motors", "quadsitl.Motors")
-        self.w_battery, self.w_wind = ch("/plant/battery", "quadsitl.Battery"), ch("/plant/wind", "quadsitl.Wind")
-        self.w_sensors, self.w_gps = ch("/plant/sensors", "quadsitl.SensorFrame"), ch("/plant/gps", "quadsitl.GpsSample")
-        self.w_tf, self.w_pose = ch("/plant/tf", FrameTransform), ch("/plant/pose", PoseInFrame)
-        self.snapshot = None
-        self.pending_mavlink: list = []
+        self.w_tf, self.w_pose = sink.channel("/plant/tf", FrameTransform), sink.channel("/plant/pose", PoseInFrame)
+        self.work = WorkQueue()
         self.frames = 0
+        self.state_due = Schedule(log_rate)  # truth and motors (sensors: every frame)
         server.frame_hooks.append(self.on_frame)
+        server.idle_hooks.append(self.work.idle)
         tap_link(self, server.link)
 
-    # --- hooks ----------------------------------------------------------------------------------------------------
+    # --- hooks: snapshots only (see the module doc) --------------------------------------------------------------
     def on_frame(self, server, frame) -> None:
-        """Before the physics step: keep what this frame is; encode it later (see the module doc)."""
-        if self.snapshot is not None:  # no HIL_SENSOR left since (nobody paired yet): encode now
-            self.encode()
-        p = server.plant
-        self.snapshot = (server.time_us, p.x.copy(), p.y, server.command, frame, p.on_ground,
-                         p.model.battery.capacity_Ah)
+        """Before the physics step: what this frame is. The physics replaces x's contents, y and the command are new
+        objects each frame, the frame too."""
+        p, t = server.plant, server.time_us
+        state, pose = self.state_due.due(t), self.frames % POSE_EVERY == 0
+        self.frames += 1
+        # one small item per record group, so that an answer arriving mid-way waits for little
+        put = self.work.put
+        put(self._sensor_records, t, frame)
+        if state or pose:
+            x = p.x.copy()
+            if state:
+                put(self._state_records, t, x, p.y, server.command, p.on_ground)
+            if pose:
+                put(self._pose_records, t, x, p.y, server.wind_ned)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
-        self.pending_mavlink.append((self.server.time_us, link, direction, raw, msg))
-        if direction == "out" and msg.get_msgId() == HIL_SENSOR_ID:  # the autopilot is computing now
-            self.encode()
+        log, t = self.sink.log, self.server.time_us
+        if log is not None:
+            self.work.put(log.mavlink, t, link, direction, raw, msg)
 
     # --- encoding -----------------------------------------------------------------------------------------------
-    def encode(self) -> None:
-        log = self.sink.log
-        if log is not None:
-            for t, link, direction, raw, msg in self.pending_mavlink:
-                log.mavlink(t, link, direction, raw, msg)
-        self.pending_mavlink.clear()
-        if self.snapshot is None:
-            return
-        t, x, y, command, frame, on_ground, capacity = self.snapshot
-        self.snapshot = None
+    def _sensor_records(self, t: int, frame) -> None:
+        self.w_sensors(t, [t, *frame.accel, *frame.gyro, *frame.mag, frame.pressure_Pa, frame.pressure_alt_m,
+                           frame.temperature_C, frame.fields_updated])
+        if frame.gps is not None:
+            g = frame.gps
+            self.w_gps(t, [t, g.time_usec, g.lat_deg, g.lon_deg, g.alt_m, *g.vel_ned, g.fix_type, g.satellites,
+                           g.eph_m, g.epv_m])
+
+    def _state_records(self, t: int, x, y, command, on_ground: bool) -> None:
         xs, ys = x.tolist(), y.tolist()
         pos_s, vel_s, quat_s, rate_s, speed_s = self._x_slices
-        m = self.truth
-        m.time_us = t
-        m.position_ned[:] = position = xs[pos_s]
-        m.velocity_ned[:] = xs[vel_s]
-        m.attitude_q[:] = q = xs[quat_s]
-        m.body_rates[:] = xs[rate_s]
-        m.specific_force_body[:] = ys[0:3]
-        m.acceleration_ned[:] = ys[3:6]
-        m.on_ground = on_ground
-        self.w_truth(t, m)
-        mo = self.motors
-        mo.time_us = t
-        mo.command[:] = command.tolist()
+        self.w_truth(t, [t, *xs[pos_s], *xs[vel_s], *xs[quat_s], *xs[rate_s], *ys[3:6], *ys[0:3], on_ground])
         v_s, i_s, thrust_s, torque_s = self._y_slices
-        mo.voltage_V[:], mo.current_A[:] = ys[v_s], ys[i_s]
-        mo.speed_rad_s[:] = xs[speed_s]
-        mo.thrust_N[:], mo.torque_N_m[:] = ys[thrust_s], ys[torque_s]
-        self.w_motors(t, mo)
-        s = self.sensors
-        s.time_us = t
-        s.accel[:], s.gyro[:], s.mag[:] = frame.accel, frame.gyro, frame.mag
-        s.pressure_Pa, s.pressure_alt_m = frame.pressure_Pa, frame.pressure_alt_m
-        s.temperature_C, s.fields_updated = frame.temperature_C, frame.fields_updated
-        self.w_sensors(t, s)
-        if frame.gps is not None:
-            g, gs = self.gps, frame.gps
-            g.time_us, g.time_usec, g.lat_deg, g.lon_deg, g.alt_m = t, gs.time_usec, gs.lat_deg, gs.lon_deg, gs.alt_m
-            g.vel_ned[:] = gs.vel_ned
-            g.fix_type, g.satellites, g.eph_m, g.epv_m = gs.fix_type, gs.satellites, gs.eph_m, gs.epv_m
-            self.w_gps(t, g)
-        if self.frames % POSE_EVERY == 0:
-            self._pose(t, position, q)
-            b = self.battery
-            b.time_us, b.voltage_V, b.current_A, b.state_of_charge = t, ys[6], ys[7], ys[8]
-            b.consumed_Ah = xs[self._charge] / 3600.0
-            self.w_battery(t, b)
-            w = self.wind
-            w.time_us = t
-            w.wind_ned[:] = self.server.wind_ned.tolist()
-            self.w_wind(t, w)
-        self.frames += 1
+        self.w_motors(t, [t, *command.tolist(), *ys[v_s], *ys[i_s], *xs[speed_s], *ys[thrust_s], *ys[torque_s]])
+
+    def _pose_records(self, t: int, x, y, wind) -> None:
+        xs, ys = x.tolist(), y.tolist()
+        self._pose(t, xs[self._x_slices[0]], xs[self._x_slices[2]])
+        self.w_battery(t, [t, ys[6], ys[7], ys[8], xs[self._charge] / 3600.0])
+        self.w_wind(t, [t, *wind.tolist()])
 
     def _pose(self, t: int, position, q) -> None:
         for stamp in (self.tf.timestamp, self.pose.timestamp):
@@ -168,61 +209,64 @@ class PlantRecorder:
         self.w_pose(t, self.pose)
 
     def close(self) -> None:
-        self.encode()
+        self.work.drain()
 
 
 class AutopilotRecorder:
-    def __init__(self, autopilot, sink: Sink):
+    def __init__(self, autopilot, sink: Sink, log_rate: float = DEFAULT_LOG_RATE_HZ):
         self.ap, self.sink = autopilot, sink
         s = schemas()
-        self.est, self.ctl = s.message_class("quadsitl.Estimate")(), s.message_class("quadsitl.ControlStatus")()
-        self.pid, self.status = s.message_class("quadsitl.PidTerms")(), s.message_class("quadsitl.Status")()
-        self.mission_msg, self.event = s.message_class("quadsitl.Mission")(), s.message_class("quadsitl.Event")()
+        self.status, self.event = s.message_class("quadsitl.Status")(), s.message_class("quadsitl.Event")()
+        self.mission_msg = s.message_class("quadsitl.Mission")()
         self.mission_item_class = s.message_class("quadsitl.MissionItem")
         Log = _foxglove("Log")
         self.log_msg = Log(name="autopilot")
         self.levels = {0: Log.FATAL, 1: Log.FATAL, 2: Log.FATAL, 3: Log.ERROR, 4: Log.WARNING, 5: Log.INFO,
                        6: Log.INFO, 7: Log.DEBUG}
-        ch = sink.channel
-        self.w_est, self.w_ctl = ch("/autopilot/estimate", "quadsitl.Estimate"), ch("/autopilot/control",
-                                                                                    "quadsitl.ControlStatus")
-        self.w_pid, self.w_status = ch("/autopilot/pid", "quadsitl.PidTerms"), ch("/autopilot/status",
-                                                                                 "quadsitl.Status")
-        self.w_mission, self.w_event = ch("/autopilot/mission", "quadsitl.Mission"), ch("/autopilot/events",
-                                                                                       "quadsitl.Event")
-        self.w_log = ch("/autopilot/log", Log)
+        n = autopilot.n
+        self.no_rotor_values = [math.nan] * n  # the mixer's outputs before its first update
+        three = dict.fromkeys(("position", "velocity", "acceleration", "rates", "specific_force", "position_sp",
+                               "velocity_sp", "acceleration_sp", "rates_sp", "torque"), 3)
+        self.pid_names = list(autopilot.controller.pid_terms())
+        self.work = WorkQueue()
+        ch, work = sink.channel, self.work
+        self.w_est = sink.record("/autopilot/estimate", FlatEncoder("Estimate", {**three, "q": 4}), work)
+        self.w_ctl = sink.record("/autopilot/control", FlatEncoder("ControlStatus", {
+            **three, "q_sp": 4, "rotor_thrust": n, "motors": n}), work)
+        self.w_pid = sink.record("/autopilot/pid", FlatEncoder("PidTerms", nested={"terms": self.pid_names}), work)
+        self.w_status, self.w_mission = ch("/autopilot/status", "quadsitl.Status"), ch("/autopilot/mission",
+                                                                                      "quadsitl.Mission")
+        self.w_event, self.w_log = ch("/autopilot/events", "quadsitl.Event"), ch("/autopilot/log", Log)
         self.pending_mavlink: list = []
+        self.state_due = Schedule(log_rate)  # estimate, control and PID terms
         self.events_seen = 0
         self.status_due_us = 0
         self.last_status = None
         self.last_mission = None
-        self.pid_names: list[str] = []
         autopilot.frame_hooks.append(self.on_frame)
+        autopilot.idle_hooks.append(self.work.idle)
         tap_link(self, autopilot.hil)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
-        self.pending_mavlink.append((link, direction, raw, msg))
+        if self.sink.log is not None:
+            self.pending_mavlink.append((link, direction, raw, msg))
+
+    def _queue_mavlink(self, t: int) -> None:
+        """The messages since the last frame, stamped with this frame's time, to be written when there is time."""
+        log = self.sink.log
+        if log is None:
+            return
+        put, write = self.work.put, log.mavlink
+        for link, direction, raw, msg in self.pending_mavlink:
+            put(write, t, link, direction, raw, msg)
+        self.pending_mavlink.clear()
 
     def on_frame(self, autopilot, t: int) -> None:
-        """After the frame's answer has left: record the frame."""
-        self._flush_mavlink(t)
+        """After the frame's answer has left: the frame's records (written later, see the module doc)."""
+        self._queue_mavlink(t)
+        if self.state_due.due(t):
+            self._state(autopilot, t)
         c = autopilot.commander
-        e, m = autopilot.estimator.estimate, self.est
-        m.time_us = t
-        m.position[:], m.velocity[:], m.acceleration[:] = e.position, e.velocity, e.acceleration
-        m.q[:], m.rates[:], m.specific_force[:] = e.q, e.rates, e.specific_force
-        m.imu_ok, m.attitude_ok, m.baro_ok, m.mag_ok = e.imu_ok, e.attitude_ok, e.baro_ok, e.mag_ok
-        m.gps_ok, m.position_ok, m.gps_fix, m.gps_satellites = e.gps_ok, e.position_ok, e.gps_fix, e.gps_satellites
-        m.baro_alt_m = e.baro_alt_m
-        self.w_est(t, m)
-        st, k = autopilot.controller.status, self.ctl
-        k.time_us = t
-        k.position_sp[:], k.velocity_sp[:], k.acceleration_sp[:] = st.position_sp, st.velocity_sp, st.acceleration_sp
-        k.q_sp[:], k.rates_sp[:], k.torque[:] = st.q_sp, st.rates_sp, st.torque
-        k.collective, k.hover_thrust = st.collective, st.hover_thrust
-        k.rotor_thrust[:], k.motors[:] = st.rotor_thrust, st.motors
-        self.w_ctl(t, k)
-        self._pid(t, autopilot.controller.pid_terms())
         mission = self._mission_state(c, autopilot.estimator.estimate)
         status = (c.mode, c.armed, c.landed, c.failsafe, mission[1], len(mission[0]), c.home)
         if status != self.last_status or t >= self.status_due_us:
@@ -237,25 +281,21 @@ class AutopilotRecorder:
             self._event(events[self.events_seen])
             self.events_seen += 1
 
-    def _flush_mavlink(self, t: int) -> None:
-        log = self.sink.log
-        if log is not None:
-            for link, direction, raw, msg in self.pending_mavlink:
-                log.mavlink(t, link, direction, raw, msg)
-        self.pending_mavlink.clear()
-
-    def _pid(self, t: int, terms: dict) -> None:
-        m = self.pid
-        names = list(terms)
-        if names != self.pid_names:
-            del m.terms[:]
-            for name in names:
-                m.terms.add(name=name)
-            self.pid_names = names
-        m.time_us = t
-        for item, (p, i, d) in zip(m.terms, terms.values()):
-            item.p, item.i, item.d = p, i, d
-        self.w_pid(t, m)
+    def _state(self, autopilot, t: int) -> None:
+        """Estimate, cascade setpoints and mixer output, PID terms: packed now, written later."""
+        e = autopilot.estimator.estimate
+        self.w_est(t, [t, *e.position, *e.velocity, *e.acceleration, *e.q, *e.rates, *e.specific_force, e.imu_ok,
+                       e.attitude_ok, e.baro_ok, e.mag_ok, e.gps_ok, e.position_ok, e.gps_fix, e.gps_satellites,
+                       e.baro_alt_m])
+        st, n = autopilot.controller.status, len(self.no_rotor_values)
+        rotor_thrust = st.rotor_thrust if len(st.rotor_thrust) == n else self.no_rotor_values
+        motors = st.motors if len(st.motors) == n else self.no_rotor_values
+        self.w_ctl(t, [t, *st.position_sp, *st.velocity_sp, *st.acceleration_sp, *st.q_sp, *st.rates_sp, *st.torque,
+                       st.collective, st.hover_thrust, *rotor_thrust, *motors])
+        pid = [t]
+        for terms in autopilot.controller.pid_terms().values():  # in self.pid_names' order: the controller's own
+            pid += terms
+        self.w_pid(t, pid)
 
     def _status(self, t: int, c, mission) -> None:
         s = self.status
@@ -309,7 +349,8 @@ class AutopilotRecorder:
         self.w_log(event.time_us, g)
 
     def close(self) -> None:
-        self._flush_mavlink(self.ap.last_us or 0)
+        self._queue_mavlink(self.ap.last_us or 0)
+        self.work.drain()
         events = self.ap.commander.events
         while self.events_seen < len(events):
             self._event(events[self.events_seen])
@@ -403,7 +444,7 @@ def attach_plant_log(server, args) -> Callable[[], None]:
              "instance": str(getattr(args, "instance", 0))}
     metadata = run_metadata(airframe, None, getattr(args, "seed", None), "plant", extra)
     sink = Sink(_open_log(args, airframe, "plant", metadata), view)
-    recorder = PlantRecorder(server, sink)
+    recorder = PlantRecorder(server, sink, getattr(args, "log_rate", DEFAULT_LOG_RATE_HZ))
     return _closer(recorder, sink, "plant", getattr(args, "quiet", False))
 
 
@@ -417,7 +458,7 @@ def attach_autopilot_log(autopilot, args) -> Callable[[], None]:
              "instance": str(getattr(args, "instance", 0))}
     metadata = run_metadata(airframe, dict(autopilot.params.values), getattr(args, "seed", None), "autopilot", extra)
     sink = Sink(_open_log(args, airframe, "autopilot", metadata), view)
-    recorder = AutopilotRecorder(autopilot, sink)
+    recorder = AutopilotRecorder(autopilot, sink, getattr(args, "log_rate", DEFAULT_LOG_RATE_HZ))
     gcs = getattr(autopilot, "gcs", None)
     for link in getattr(gcs, "links", ()) or ():
         tap_link(recorder, getattr(link, "udp", link))

@@ -6,7 +6,8 @@ channel reference in docs/log-format.md (`python -m quadsitl.log.schema --markdo
 
 Conventions: the MCAP log time of every message is simulation time in ns; every message also carries `time_us`,
 simulation time in µs. Positions are local NED around home (m), body axes FRD, quaternions (w, x, y, z) rotate body
-vectors into NED; SI units unless a field's name says otherwise. A list field `[n]` has one entry per rotor, in
+vectors into NED; SI units unless a field's name says otherwise. Integers of our own messages are fixed-width
+(fixed64, fixed32, sfixed32), so that a per-frame record packs in one struct (quadsitl.log.flat). A list field `[n]` has one entry per rotor, in
 airframe order. MAVLink messages get a schema each, generated from pymavlink's definitions (see `mavlink_schema`).
 """
 
@@ -22,7 +23,7 @@ F = descriptor_pb2.FieldDescriptorProto
 SCALARS = {
     "double": F.TYPE_DOUBLE, "float": F.TYPE_FLOAT, "uint64": F.TYPE_UINT64, "int64": F.TYPE_INT64,
     "uint32": F.TYPE_UINT32, "int32": F.TYPE_INT32, "bool": F.TYPE_BOOL, "string": F.TYPE_STRING,
-    "bytes": F.TYPE_BYTES,
+    "bytes": F.TYPE_BYTES, "fixed64": F.TYPE_FIXED64, "fixed32": F.TYPE_FIXED32, "sfixed32": F.TYPE_SFIXED32,
 }
 
 
@@ -44,7 +45,7 @@ def _m(name: str, doc: str, *fields: tuple[str, str, str]) -> MessageDef:
     return MessageDef(name, doc, tuple(Field(*f) for f in fields))
 
 
-T = ("time_us", "uint64", "simulation time, µs")
+T = ("time_us", "fixed64", "simulation time, µs")
 
 MESSAGES: tuple[MessageDef, ...] = (
     _m("PlantTruth", "The plant's true state after the frame's actuator command is applied (before the physics step).",
@@ -80,16 +81,16 @@ MESSAGES: tuple[MessageDef, ...] = (
        ("pressure_Pa", "double", "static pressure, Pa"),
        ("pressure_alt_m", "double", "pressure altitude, m"),
        ("temperature_C", "double", "temperature, °C"),
-       ("fields_updated", "uint32", "HIL_SENSOR.fields_updated bits: which readings are new this frame")),
+       ("fields_updated", "fixed32", "HIL_SENSOR.fields_updated bits: which readings are new this frame")),
     _m("GpsSample", "A GPS fix as sent in HIL_GPS (10 Hz by default; its time is when it was true).",
        T,
-       ("time_usec", "uint64", "when the position was true, µs (the fix is sent one latency later)"),
+       ("time_usec", "fixed64", "when the position was true, µs (the fix is sent one latency later)"),
        ("lat_deg", "double", "latitude, degrees WGS-84"),
        ("lon_deg", "double", "longitude, degrees"),
        ("alt_m", "double", "altitude, m MSL"),
        ("vel_ned", "double[]", "[3] velocity, m/s, NED"),
-       ("fix_type", "uint32", "GPS_FIX_TYPE (3 = 3-D fix, 0 = none)"),
-       ("satellites", "uint32", "satellites visible"),
+       ("fix_type", "fixed32", "GPS_FIX_TYPE (3 = 3-D fix, 0 = none)"),
+       ("satellites", "fixed32", "satellites visible"),
        ("eph_m", "double", "reported horizontal accuracy, m"),
        ("epv_m", "double", "reported vertical accuracy, m")),
     _m("Estimate", "The autopilot's state estimate after the frame (autopilot.estimator.base.Estimate).",
@@ -103,7 +104,7 @@ MESSAGES: tuple[MessageDef, ...] = (
        ("imu_ok", "bool", "IMU healthy"), ("attitude_ok", "bool", "attitude converged"),
        ("baro_ok", "bool", "barometer healthy"), ("mag_ok", "bool", "magnetometer healthy"),
        ("gps_ok", "bool", "GPS healthy"), ("position_ok", "bool", "position estimate valid"),
-       ("gps_fix", "uint32", "GPS fix type"), ("gps_satellites", "uint32", "satellites"),
+       ("gps_fix", "fixed32", "GPS fix type"), ("gps_satellites", "fixed32", "satellites"),
        ("baro_alt_m", "double", "barometric altitude, m")),
     _m("ControlStatus", "Setpoints at every level of the cascade and the mixer's output, after the frame.",
        T,
@@ -125,40 +126,40 @@ MESSAGES: tuple[MessageDef, ...] = (
     _m("Status", "Mode, arming and the flight's state: every 0.1 s and whenever one of them changes.",
        T,
        ("mode", "string", "flight mode (HOLD, TAKEOFF, MISSION, RTL, LAND, POSCTL, ...)"),
-       ("custom_mode", "uint32", "the mode as PX4's custom_mode in HEARTBEAT"),
+       ("custom_mode", "fixed32", "the mode as PX4's custom_mode in HEARTBEAT"),
        ("armed", "bool", "armed"),
        ("landed_state", "string", "ON_GROUND, TAKEOFF, IN_AIR, LANDING"),
        ("failsafe", "string", "active failsafe, empty if none"),
        ("home_ned", "double[]", "[3] home, m, NED (empty before it is set)"),
        ("battery_remaining", "double", "battery remaining as the autopilot knows it, 0..1"),
-       ("mission_count", "uint32", "mission items uploaded"),
-       ("mission_current", "int32", "mission item being flown (-1: none)")),
+       ("mission_count", "fixed32", "mission items uploaded"),
+       ("mission_current", "sfixed32", "mission item being flown (-1: none)")),
     _m("MissionItem", "One mission item.",
-       ("seq", "uint32", "index"), ("command", "uint32", "MAV_CMD"), ("frame", "uint32", "MAV_FRAME"),
+       ("seq", "fixed32", "index"), ("command", "fixed32", "MAV_CMD"), ("frame", "fixed32", "MAV_FRAME"),
        ("lat_deg", "double", "latitude, degrees (global frames)"), ("lon_deg", "double", "longitude, degrees"),
        ("alt_m", "double", "altitude, m, in the item's frame"),
        ("position_ned", "double[]", "[3] the item's position, m, NED from home (empty if it has none)")),
     _m("Mission", "The uploaded mission and its progress: whenever either changes.",
-       T, ("items", "MissionItem[]", "the items"), ("current", "int32", "item being flown (-1: none)"),
-       ("reached", "int32", "highest item reached (-1: none)"),
-       ("reached_count", "uint32", "how many items have been reached")),
+       T, ("items", "MissionItem[]", "the items"), ("current", "sfixed32", "item being flown (-1: none)"),
+       ("reached", "sfixed32", "highest item reached (-1: none)"),
+       ("reached_count", "fixed32", "how many items have been reached")),
     _m("Event", "An autopilot event: mode changes, arming, failsafes, ... (also sent as STATUSTEXT).",
-       T, ("severity", "uint32", "MAV_SEVERITY (0 emergency … 7 debug)"), ("text", "string", "what happened")),
+       T, ("severity", "fixed32", "MAV_SEVERITY (0 emergency … 7 debug)"), ("text", "string", "what happened")),
 )
 
 # The channels each process writes: topic → (schema, rate, what).
 CHANNELS: dict[str, tuple[str, str, str]] = {
-    "/plant/truth": ("quadsitl.PlantTruth", "every frame (250 Hz)", "plant"),
+    "/plant/truth": ("quadsitl.PlantTruth", "125 Hz by default (`--log-rate`; the HIL rate: every frame)", "plant"),
     "/plant/tf": ("foxglove.FrameTransform", "every 5th frame (50 Hz)", "plant: parent `ned`, child `base_link`"),
     "/plant/pose": ("foxglove.PoseInFrame", "every 5th frame (50 Hz)", "plant: the vehicle pose in frame `ned`"),
-    "/plant/motors": ("quadsitl.Motors", "every frame", "plant"),
+    "/plant/motors": ("quadsitl.Motors", "with /plant/truth", "plant"),
     "/plant/battery": ("quadsitl.Battery", "every 5th frame (50 Hz)", "plant"),
     "/plant/wind": ("quadsitl.Wind", "every 5th frame (50 Hz)", "plant"),
-    "/plant/sensors": ("quadsitl.SensorFrame", "every frame", "plant"),
+    "/plant/sensors": ("quadsitl.SensorFrame", "every frame (250 Hz)", "plant"),
     "/plant/gps": ("quadsitl.GpsSample", "each fix sent (10 Hz)", "plant"),
-    "/autopilot/estimate": ("quadsitl.Estimate", "every frame", "autopilot"),
-    "/autopilot/control": ("quadsitl.ControlStatus", "every frame", "autopilot"),
-    "/autopilot/pid": ("quadsitl.PidTerms", "every frame", "autopilot"),
+    "/autopilot/estimate": ("quadsitl.Estimate", "125 Hz by default (`--log-rate`)", "autopilot"),
+    "/autopilot/control": ("quadsitl.ControlStatus", "with /autopilot/estimate", "autopilot"),
+    "/autopilot/pid": ("quadsitl.PidTerms", "with /autopilot/estimate", "autopilot"),
     "/autopilot/status": ("quadsitl.Status", "10 Hz and on change", "autopilot"),
     "/autopilot/mission": ("quadsitl.Mission", "on change", "autopilot"),
     "/autopilot/events": ("quadsitl.Event", "as they happen", "autopilot"),

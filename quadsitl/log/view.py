@@ -151,7 +151,8 @@ class FlightView:
     def _due(self, key: str, t_us: int) -> bool:
         if t_us < self.next_us[key]:
             return False
-        self.next_us[key] = t_us + PLOT_PERIOD_US
+        # keep the phase: 50 Hz on average from records at any rate (125 Hz truth gives 24, 16, 24, 16 ms steps)
+        self.next_us[key] = max(self.next_us[key] + PLOT_PERIOD_US, t_us + PLOT_PERIOD_US / 2)
         return True
 
     def _scalar(self, path: str, t_s: float, value: float) -> None:

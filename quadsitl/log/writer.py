@@ -71,10 +71,11 @@ def _foxglove_descriptor_set(message_class) -> bytes:
 class Channel:
     """One registered topic: write(t_us, message) appends it at simulation time t_us."""
 
-    __slots__ = ("log", "id", "topic", "count")
+    __slots__ = ("log", "id", "topic", "count", "_add")
 
     def __init__(self, log: "FlightLog", channel_id: int, topic: str):
         self.log, self.id, self.topic, self.count = log, channel_id, topic, 0
+        self._add = log.writer.add_message
 
     def write(self, t_us: int, message) -> None:
         self.write_bytes(t_us, message.SerializeToString())
@@ -82,8 +83,10 @@ class Channel:
     def write_bytes(self, t_us: int, data: bytes) -> None:
         t_ns = t_us * 1000
         self.count += 1
-        self.log.writer.add_message(self.id, t_ns, data, t_ns, self.count)
-        self.log.maybe_flush()
+        self._add(self.id, t_ns, data, t_ns, self.count)
+        log = self.log
+        if time.monotonic() >= log._flush_at:
+            log.flush()
 
 
 class FlightLog:
