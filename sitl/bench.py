@@ -1,8 +1,9 @@
 """Plant speed: µs per 1 kHz physics step and real-time factor, fast vs reference, with and without sensors.
 
-Measures the default airframe's full model (electrics, battery, drag, ground) at 1 kHz: the compiled kernel alone, the
-kernel with the sensor suite sampled at 250 Hz as the HIL server does, the readable reference implementation, and a batch
-of vehicles stepped one after another in one process.
+Measures the default airframe at 1 kHz: the full model as the HIL server runs it (`us_per_step`: the compiled physics,
+four steps per 250 Hz frame, and the sensor suite sampled each frame), the compiled physics alone (electrics, battery,
+drag, ground; `us_per_step_physics`), its readable reference implementation, and a batch of vehicles stepped one after
+another in one process (physics only).
 """
 
 from __future__ import annotations
@@ -75,11 +76,13 @@ def run(args: argparse.Namespace) -> dict:
     batch_us = (time.perf_counter() - t0) / (args.batch * (batch_steps // 1000) * 1000) * 1e6
 
     return {
-        "us_per_step": kernel_us,
-        "realtime_factor": 1000.0 / kernel_us,
-        "us_per_step_with_sensors": frame_us,
-        "realtime_factor_with_sensors": 1000.0 / frame_us,
-        "us_per_step_reference": reference_us,
+        # the full model, as the HIL server runs it: physics and the sensor suite
+        "us_per_step": frame_us,
+        "realtime_factor": 1000.0 / frame_us,
+        # its parts: the compiled physics alone (electrics, battery, drag, ground), and its readable reference
+        "us_per_step_physics": kernel_us,
+        "realtime_factor_physics": 1000.0 / kernel_us,
+        "us_per_step_physics_reference": reference_us,
         "fast_vs_reference_speedup": reference_us / kernel_us,
         "batch_vehicles": args.batch,
         "batch_us_per_vehicle_step": batch_us,
