@@ -1,9 +1,9 @@
 """Plant speed: µs per 1 kHz physics step and real-time factor, fast vs reference, with and without sensors.
 
 Measures the default airframe at 1 kHz: the full model as the HIL server runs it (`us_per_step`: the compiled physics,
-four steps per 250 Hz frame, and the sensor suite sampled each frame), the compiled physics alone (electrics, battery,
-drag, ground; `us_per_step_physics`), its readable reference implementation, and a batch of vehicles stepped one after
-another in one process (physics only).
+four steps per 250 Hz frame, and the sensor suite sampled each frame, its 250 Hz part compiled too), the compiled
+physics alone (electrics, battery, drag, ground; `us_per_step_physics`), its readable reference implementation, and a
+batch of vehicles stepped one after another in one process (physics only).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> dict:
     from quadsitl.errors import UserError
     from quadsitl.geodesy import DEFAULT_HOME
     from sitl.airframe import load_airframe
-    from sitl.sensors import SensorSuite, Truth
+    from sitl.sensors.fast import FastSensorSuite
     from sitl.vehicle import Plant
 
     if not args.seconds > 0:
@@ -49,14 +49,12 @@ def run(args: argparse.Namespace) -> dict:
 
     # kernel + sensors, frame by frame as the HIL server runs it (4 physics steps per 250 Hz frame)
     plant = hovering_plant("fast")
-    sensors = SensorSuite(airframe.sensors, DEFAULT_HOME, np.random.default_rng(0))
+    sensors = FastSensorSuite(airframe.sensors, DEFAULT_HOME, np.random.default_rng(0))
     frames = steps // 4
     t0 = time.perf_counter()
-    for _ in range(frames):
+    for k in range(frames):
         plant.step(4)
-        truth = Truth(int(round(plant.time_s * 1e6)), plant.position_ned, plant.velocity_ned, plant.attitude,
-                      plant.body_rates, plant.specific_force_body)
-        sensors.sample(truth)
+        sensors.sample_plant(k * 4000, plant)
     frame_us = (time.perf_counter() - t0) / (frames * 4) * 1e6
 
     # reference implementation, for the ratio

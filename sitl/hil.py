@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadsitl.geodesy import GeoPoint
 from quadsitl.mavlink import Address, UdpLink, idle_step
 from quadsitl.rotations import quat_to_dcm
-from sitl.sensors import SensorSuite, Truth
+from sitl.sensors import SensorSuite
 from sitl.vehicle import Plant
 from sitl.wind import WindModel
 
@@ -143,11 +143,6 @@ class HilServer:
             self._warned.add(key)
             self.say(text)
 
-    def truth(self) -> Truth:
-        """What the sensors measure now: views of the plant's state, valid until the next physics step."""
-        p = self.plant
-        return Truth(self.time_us, p.position_ned, p.velocity_ned, p.attitude, p.body_rates, p.specific_force_body)
-
     def _sensor_message(self, f):
         return mavlink.MAVLink_hil_sensor_message(
             f.time_us, f.accel[0], f.accel[1], f.accel[2], f.gyro[0], f.gyro[1], f.gyro[2], f.mag[0], f.mag[1],
@@ -198,7 +193,7 @@ class HilServer:
         sensor frame (truth, battery, heartbeat, observers) is sent while the autopilot computes its answer; it still
         reaches the autopilot before the next frame, in the same order every time.
         """
-        self.frame = f = self.sensors.sample(self.truth())
+        self.frame = f = self.sensors.sample_plant(self.time_us, self.plant)
         if f.gps is not None:
             self.link.send(self.gps_message(f.gps))
         data = self.link.send(self._sensor_message(f))
@@ -328,7 +323,7 @@ class HilServer:
                             continue
                 frame_bytes = self._send_frame() if self.link.remote is not None else b""
                 if self.frame is None:
-                    self.frame = self.sensors.sample(self.truth())
+                    self.frame = self.sensors.sample_plant(self.time_us, self.plant)
                 # the air over the coming step depends on time and height only: work it out while the autopilot does
                 self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
                 if c.lockstep and not self.lost:

@@ -57,7 +57,7 @@ def build_server(args: argparse.Namespace):
     from sitl.airframe import load_airframe
     from sitl.environment import Environment
     from sitl.hil import HilConfig, HilServer
-    from sitl.sensors import SensorSuite
+    from sitl.sensors.fast import FastSensorSuite
     from sitl.vehicle import Plant
     from sitl.wind import DrydenWind
 
@@ -80,8 +80,9 @@ def build_server(args: argparse.Namespace):
     sensor_rng, wind_rng = rng.spawn(2)
     try:
         plant = Plant(airframe, Environment(), rate_hz=args.physics_rate)
-        sensors = SensorSuite(airframe.sensors, args.home, sensor_rng, noise=not args.no_noise and args.noise_scale > 0,
-                              where=f"{airframe.path}: sensors", noise_scale=args.noise_scale)
+        sensors = FastSensorSuite(airframe.sensors, args.home, sensor_rng,
+                                  noise=not args.no_noise and args.noise_scale > 0, where=f"{airframe.path}: sensors",
+                                  noise_scale=args.noise_scale)
         lockstep = options.is_lockstep(args)
         config = HilConfig(
             host=args.bind, port=args.port or ports.simulator, sysid=ports.sysid,

@@ -88,6 +88,11 @@ class SensorSuite:
         self._last[name] = time_us
         return dt
 
+    def sample_plant(self, time_us: int, plant) -> SensorFrame:
+        """sample() of the plant's state at time_us (sitl.vehicle.Plant): what the HIL server calls each frame."""
+        return self.sample(Truth(time_us, plant.position_ned, plant.velocity_ned, plant.attitude, plant.body_rates,
+                                 plant.specific_force_body))
+
     def sample(self, truth: Truth) -> SensorFrame:
         t = truth.time_us
         # the readings are Python floats: numpy's per-element costs are what a 250 Hz loop cannot afford
