@@ -17,6 +17,7 @@ from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
 LOCKSTEP_SPIN_S = 0.002  # how long to poll for the next frame in lockstep before sleeping
 LOCKSTEP_GAP_S = 0.001  # frames closer than this (wall) mean lockstep
+CPU_SAMPLE_FRAMES = 64  # frames between reads of the process CPU time for --stats (it misses at most this many)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -170,7 +171,8 @@ class Autopilot:
         try:
             self._frame(msg)
         finally:
-            self.last_frame_cpu = time.process_time()
+            if self.frames % CPU_SAMPLE_FRAMES == 0:  # a CPU-time read is a real system call on a VM
+                self.last_frame_cpu = time.process_time()
             self._busy += time.perf_counter() - started
             now = time.monotonic()
             if now - self._load_wall >= 1.0:
@@ -192,7 +194,7 @@ class Autopilot:
             return
         dt = 0.0 if self.last_us is None else (t - self.last_us) * 1e-6
         if self.last_us is None:
-            self.first_frame_cpu = time.process_time()
+            self.first_frame_cpu = self.last_frame_cpu = time.process_time()
         self.last_us = t
         self.estimator.on_sensor(msg)
         if self.script is not None:
