@@ -25,10 +25,10 @@ from collections import deque
 from typing import Callable
 
 from quadsitl.log.flat import FlatEncoder
-from quadsitl.options import DEFAULT_LOG_RATE_HZ
-from sitl.sensors.base import Schedule
 from quadsitl.log.schema import schemas
 from quadsitl.log.writer import FlightLog, log_path, run_metadata
+from quadsitl.options import DEFAULT_LOG_RATE_HZ
+from sitl.sensors.base import Schedule  # the sensors' own: a rate in sim time that keeps its phase
 
 POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz at the 250 Hz HIL rate)
 STATUS_PERIOD_US = 100_000
