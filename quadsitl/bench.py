@@ -35,7 +35,10 @@ def run(args: argparse.Namespace) -> int:
     figures = import_module(args._bench).run(args)
     width = max(len(k) for k in figures)
     for key, value in figures.items():
-        shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+        if isinstance(value, list):
+            shown = ", ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in value)
+        else:
+            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
         print(f"{key.ljust(width)}  {shown}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))

@@ -78,6 +78,9 @@ def run(args: argparse.Namespace) -> dict:
         "answer_wait_p50_us": bare["plant"]["answer_wait_p50_us"],
         "realtime_factor_lockstep_logging": rtf_logged,
         "logging_throughput_cost": 1.0 - rtf_logged / rtf if rtf > 0 else 0.0,
+        # every run, to see the spread a shared machine gives (the figures above are the best of each)
+        "realtime_factor_lockstep_runs": [r["plant"]["realtime_factor"] for r in bare_runs],
+        "realtime_factor_lockstep_logging_runs": [r["plant"]["realtime_factor"] for r in logged_runs],
         "sim_seconds_1x": realtime_seconds,
         "realtime_factor_1x": p["realtime_factor"],
         "lateness_p99_ms": p["lateness_p99_ms"],
