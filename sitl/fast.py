@@ -272,11 +272,10 @@ def advance(x, u, wind, n_steps, dt, t0, p, inertia, inertia_inv, drag, rpos, ra
 
 
 @numba.njit(cache=True)
-def advance_blob(x, u, wind, n_steps, t0, blob, contact, work, y):
-    """advance() with every constant in one array (see pack_blob): each array argument costs ~0.1 µs to pass from
-    Python, and a 250 Hz frame calls this once for four steps of ~1 µs."""
+def unpack_blob(blob):
+    """The constants pack_blob put in blob, as views into it: (dt, p, inertia, inertia_inv, drag, rpos, raxis, reff,
+    contacts, socp, ocvp). Called from Python too, for the views a run changes (parameters, rotor efficiency)."""
     n, m, k = int(blob[0]), int(blob[1]), int(blob[2])
-    dt = blob[3]
     at = 4
     p = blob[at:at + N_PARAMS]
     at += N_PARAMS
@@ -290,7 +289,14 @@ def advance_blob(x, u, wind, n_steps, t0, blob, contact, work, y):
     at += 7 * n
     contacts = blob[at:at + 3 * m].reshape((m, 3))
     at += 3 * m
-    socp, ocvp = blob[at:at + k], blob[at + k:at + 2 * k]
+    return blob[3], p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, blob[at:at + k], blob[at + k:at + 2 * k]
+
+
+@numba.njit(cache=True)
+def advance_blob(x, u, wind, n_steps, t0, blob, contact, work, y):
+    """advance() with every constant in one array (see pack_blob): each array argument costs ~0.1 µs to pass from
+    Python, and a 250 Hz frame calls this once for four steps of ~1 µs."""
+    dt, p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, socp, ocvp = unpack_blob(blob)
     advance(x, u, wind, n_steps, dt, t0, p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, socp, ocvp,
             contact, work, y)
 
@@ -335,10 +341,9 @@ class FastStepper:
                               np.ones(n), np.ascontiguousarray(model.contacts),
                               np.array(model.battery.soc_points, dtype=float),
                               np.array(model.battery.ocv_per_cell_V, dtype=float))
-        # views into the blob for what changes during a run
-        self.p = self.blob[4:4 + N_PARAMS]
-        start = 4 + N_PARAMS + 21 + 6 * n
-        self.rotor_efficiency = self.blob[start:start + n]  # faults scale a rotor's thrust and torque
+        # views into the blob for what changes during a run; faults scale a rotor's thrust and torque
+        views = unpack_blob(self.blob)
+        self.p, self.rotor_efficiency = views[1], views[7]
         self.work = np.zeros((5, model.layout.state_size))
         self.y = np.zeros(model.layout.output_size)
 

@@ -45,7 +45,6 @@ class LeanWriter:
         self._offset = 0
         self._chunk = bytearray()
         self._index: dict[int, list[tuple[int, int]]] = defaultdict(list)
-        self._chunk_start = self._chunk_end = None
         self._chunk_indexes: list[ChunkIndex] = []
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -103,11 +102,11 @@ class LeanWriter:
         for channel_id, entries in self._index.items():
             self._counts[channel_id] += len(entries)
         times = [t for entries in self._index.values() for t, _ in entries]
-        self._chunk_start, self._chunk_end = min(times), max(times)
+        start, end = min(times), max(times)
         raw = bytes(self._chunk)
         compressed = self._zstd.compress(raw)
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=self._chunk_start,
-                      message_end_time=self._chunk_end, uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
+        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start,
+                      message_end_time=end, uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
         chunk_start, chunk_length = self._write_record(chunk)
         offsets, index_start = {}, self._offset
         for channel_id, entries in self._index.items():
@@ -116,15 +115,14 @@ class LeanWriter:
             self.stream.write(data)
             self._offset += len(data)
         self._chunk_indexes.append(ChunkIndex(
-            message_start_time=self._chunk_start, message_end_time=self._chunk_end, chunk_start_offset=chunk_start,
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
             chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=self._offset - index_start,
             compression="zstd", compressed_size=len(compressed), uncompressed_size=len(raw)))
-        self._first = self._chunk_start if self._first is None else min(self._first, self._chunk_start)
-        self._last = self._chunk_end if self._last is None else max(self._last, self._chunk_end)
+        self._first = start if self._first is None else min(self._first, start)
+        self._last = end if self._last is None else max(self._last, end)
         self._chunks += 1
         self._chunk = bytearray()
         self._index = defaultdict(list)
-        self._chunk_start = self._chunk_end = None
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the OS (not fsync)."""

@@ -22,6 +22,7 @@ import math
 import os
 import sys
 from collections import deque
+from functools import partial
 from typing import Callable
 
 from quadsitl.log.flat import FlatEncoder
@@ -32,7 +33,6 @@ from sitl.sensors.base import Schedule  # the sensors' own: a rate in sim time t
 
 POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz at the 250 Hz HIL rate)
 STATUS_PERIOD_US = 100_000
-HIL_SENSOR_ID = 107
 RUN_STAMP_ENV = "QUADSITL_RUN_STAMP"  # set by `quadsitl up`, so both processes' files share one name
 MAX_QUEUE = 512  # queued items (records or MAVLink messages) before a recorder writes in line
 RERUN_ENV = "QUADSITL_RERUN"  # set by `quadsitl up --rerun*`: JSON {"url", "recording_id"} of the live view
@@ -70,22 +70,16 @@ class Sink:
         view, decode, encode = self.view, encoder.message_class.FromString, encoder.encode
         write = ch.write_bytes if ch else None
         if write and later:
-            put = later.put
-
-            def to_log(t_us, data):
-                put(write, t_us, data)
-        else:
-            to_log = write
-        if to_log and not view:
+            write = partial(later.put, write)
+        if not view:  # the log alone: the hot path
             def emit(t_us, values):
-                to_log(t_us, encode(values))
+                write(t_us, encode(values))
         else:
             def emit(t_us, values):
                 data = encode(values)
-                if to_log:
-                    to_log(t_us, data)
-                if view:
-                    view.add(topic, t_us, decode(data))
+                if write:
+                    write(t_us, data)
+                view.add(topic, t_us, decode(data))
         return emit
 
 
@@ -110,9 +104,8 @@ class WorkQueue:
         return True
 
     def drain(self) -> None:
-        while self.items:
-            fn, args = self.items.popleft()
-            fn(*args)
+        while self.idle():
+            pass
 
 
 def _foxglove(name: str):

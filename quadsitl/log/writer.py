@@ -151,10 +151,6 @@ class FlightLog:
         channel.write_bytes(t_us, encoder.encode(raw, msg))
 
     # --- durability ---------------------------------------------------------------------------------------------
-    def maybe_flush(self) -> None:
-        if time.monotonic() >= self._flush_at:
-            self.flush()
-
     def flush(self) -> None:
         """Close the open chunk and push it to the OS: what a SIGKILL from now on cannot take away."""
         self.writer.flush()
