@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -27,10 +28,30 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
+# Ports handed out for tests and campaigns come from below every OS's ephemeral range (Linux 32768+, BSD/Windows
+# 49152+): a port the OS picked for us (bind to 0) is free now but can be handed to any other socket's bind-to-0 the
+# moment we close it, before the child process that should own it binds it. Random so parallel runners rarely meet.
+FREE_PORT_RANGE = range(20000, 32768)
+_handed_out: set[int] = set()
+_port_choice = random.SystemRandom()  # not the global generator, which a caller may have seeded
+
+
 def free_udp_port(host: str = HOST) -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
+    """A UDP port that is free on host now, outside the ephemeral range, and not handed out before by this process."""
+    for _ in range(1000):
+        port = _port_choice.choice(FREE_PORT_RANGE)
+        if port in _handed_out:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+        _handed_out.add(port)
+        if len(_handed_out) > len(FREE_PORT_RANGE) // 2:
+            _handed_out.clear()  # a long-lived runner: the earliest ones are long closed
+        return port
+    raise OSError(f"no free UDP port on {host} in {FREE_PORT_RANGE.start}..{FREE_PORT_RANGE.stop - 1}")
 
 
 def local_port_or_any(port: int, host: str = HOST) -> int:

@@ -38,3 +38,12 @@ def test_two_vehicles_appear_separately_and_stop_cleanly():
     leftover = subprocess.run(["pgrep", "-f", "quadsitl (plant|autopilot) --airframe default --instance 2[01]"],
                               capture_output=True, text=True).stdout
     assert not leftover.strip(), f"processes left behind: {leftover}"
+
+
+def test_free_ports_stay_out_of_the_ephemeral_range_and_are_not_handed_out_twice():
+    # A port the OS picked (bind to 0) can be handed to another bind-to-0 before the child binds it; CI saw a plant
+    # refuse its port that way. Ports from below the ephemeral range cannot be taken so.
+    low, _ = (int(v) for v in open("/proc/sys/net/ipv4/ip_local_port_range").read().split())
+    ports = [free_udp_port() for _ in range(200)]
+    assert len(set(ports)) == len(ports)
+    assert all(1024 < p < low for p in ports), [p for p in ports if not 1024 < p < low]
