@@ -110,14 +110,17 @@ class UdpLink:
         return self.sock.fileno()
 
     def pack(self, msg) -> bytes:
-        return mavlink_fast.pack(msg, self.mav)
+        """The frame for msg, with this link's next sequence number (receivers count lost packets by it)."""
+        data = mavlink_fast.pack(msg, self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
 
     def send(self, msg, to: Address | None = None) -> bytes | None:
         """Pack and send to `to` or the peer; returns the bytes, or None if there is nobody to send to yet."""
         target = to or self.remote
         if target is None:
             return None
-        data = mavlink_fast.pack(msg, self.mav)
+        data = self.pack(msg)
         self.send_bytes(data, target)
         if self.tap:
             self.tap(self.name, "out", data, msg)

@@ -212,9 +212,10 @@ class HilServer:
         if self.observers:
             truth = truth or self.truth_message()
             local = mavlink.MAVLink_local_position_ned_message(self.time_us // 1000, *self.plant.x[0:6].tolist())
+            frames = (self.observers.pack(truth), self.observers.pack(local))  # one numbering for all observers
             for addr in self.c.observers:
-                self.observers.send(truth, addr)
-                self.observers.send(local, addr)
+                for data in frames:
+                    self.observers.send_bytes(data, addr)
         return data
 
     def _take_messages(self) -> bool:

@@ -28,6 +28,15 @@ def _square(sim, side=15.0, height=10.0):
     return items
 
 
+def test_frames_are_numbered_so_a_ground_station_sees_no_packet_loss(sim):
+    # pymavlink (MAVProxy's link statistics) and QGC count lost packets from gaps in each sender's sequence number
+    sim.sleep(1.0)
+    first = sim.mav.mav_count
+    sim.sleep(2.0)
+    assert sim.mav.mav_count - first > 100
+    assert sim.mav.packet_loss() < 1.0, f"{sim.mav.mav_loss} lost of {sim.mav.mav_count}"
+
+
 def test_identity_heartbeat_and_autopilot_version(sim):
     hb = sim.heartbeat()
     assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4

@@ -146,13 +146,11 @@ class GroundInterface:
         if msg is None or self.in_blackout():
             return
         now = time.monotonic()
-        data = None
         for gl in ([link] if link else self.links):
             targets = [to] if to else gl.targets(now)
             if not targets:
                 continue
-            if data is None:  # every link packs with the vehicle's ids and no signing: the same bytes, once
-                data = gl.udp.pack(msg)
+            data = gl.udp.pack(msg)  # each link numbers its own frames, as each PX4 MAVLink instance does
             for addr in targets:
                 gl.udp.send_bytes(data, addr)
             if gl.udp.tap:
