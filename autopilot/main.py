@@ -79,6 +79,7 @@ class Autopilot:
         self.hil = UdpLink("hil", sysid, 1, remote=plant_address, learn_peer=False)
         self.script = script
         self.n = airframe.rotor_count
+        self._unused_controls = (0.0,) * (16 - self.n)
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
         self.idle_hooks = []  # deferred work (logging): hook() does one piece, True if it did any
@@ -221,9 +222,10 @@ class Autopilot:
 
     def send_actuators(self, t: int, motors) -> None:
         mav = self.mavlink
-        controls = list(motors) + [0.0] * (16 - len(motors))
         mode = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.commander.armed else 0)
-        self.last_answer = self.hil.send(mav.MAVLink_hil_actuator_controls_message(t, controls, mode, 1))
+        # HIL_ACTUATOR_CONTROLS in wire order: time_usec, flags (1: lockstep), controls[16], mode
+        self.last_answer = self.hil.send_values(mav.MAVLink_hil_actuator_controls_message,
+                                                (t, 1, *motors, *self._unused_controls, mode))
 
     def _link_back(self) -> None:
         c = self.commander
@@ -337,7 +339,7 @@ def _window(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import stop_on_sigterm
+    from quadsitl.cli import settle_heap, stop_on_sigterm
 
     from quadsitl.log.recorders import attach_autopilot_log
 
@@ -347,6 +349,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"autopilot: airframe {autopilot.airframe.name}, estimator {autopilot.estimator.name}, simulator at "
               f"udp {autopilot.hil.remote[0]}:{autopilot.hil.remote[1]}", file=sys.stderr, flush=True)
+    settle_heap()
     try:
         autopilot.run()
     except KeyboardInterrupt:

@@ -36,6 +36,22 @@ def stop_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _stop)
 
 
+# Young-generation collections this far apart, and the older ones rarer: a 250 Hz frame allocates a few hundred
+# short-lived objects that reference counting frees anyway
+GC_THRESHOLDS = (20_000, 20, 100)
+
+
+def settle_heap() -> None:
+    """Before a process's frame loop: move everything built so far (modules, numba's compiled code, the vehicle) out
+    of the cyclic garbage collector's sight, and collect young objects less often. A full collection walked ~115,000
+    startup objects, 30-45 ms at a time, inside a frame; in lockstep that is time added to the run."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(*GC_THRESHOLDS)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2, as for every bad input
         self.exit(2, f"{self.prog}: error: {message}\n")

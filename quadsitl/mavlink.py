@@ -21,7 +21,8 @@ from quadsitl import mavlink_fast
 from quadsitl.errors import UserError
 
 Address = tuple[str, int]
-Tap = Callable[[str, str, bytes, object], None]  # (link name, "in"|"out", raw bytes, message)
+# (link name, "in"|"out", raw bytes, message or None: see send_values; mavlink_fast.decode(raw) gives it)
+Tap = Callable[[str, str, bytes, object], None]
 
 
 class _NullFile:
@@ -124,6 +125,22 @@ class UdpLink:
         self.send_bytes(data, target)
         if self.tap:
             self.tap(self.name, "out", data, msg)
+        return data
+
+    def send_values(self, cls, values, to: Address | None = None) -> bytes | None:
+        """send(cls(...)) for a 250 Hz message given as its wire values (mavlink_fast.MessageCodec.wire_values),
+        without building the message: the tap gets None for it and decodes the bytes when it has time."""
+        target = to or self.remote
+        if target is None:
+            return None
+        codec = mavlink_fast.CODECS[cls]
+        if self.mav.signing.sign_outgoing:
+            return self.send(codec.message(values), to)
+        data = codec.frame(values, self.mav)[0]
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self.send_bytes(data, target)
+        if self.tap:
+            self.tap(self.name, "out", data, None)
         return data
 
     def send_bytes(self, data: bytes, to: Address | None = None) -> None:

@@ -61,26 +61,43 @@ class MessageCodec:
         self.arg_getter = itemgetter(*picks)
         self.arg_arrays = [i for i, p in enumerate(picks) if isinstance(p, slice)]
 
-    def pack(self, msg, mav) -> bytes:
+    def wire_values(self, msg) -> tuple | list:
+        """msg's fields as the struct packs them: wire order, arrays spread out."""
         values = self.wire_getter(msg)
-        if self.wire_arrays:
-            flat = []
-            for value, n in zip(values, self.array_lengths):
-                if n:
-                    flat.extend(value[:n])
-                else:
-                    flat.append(value)
-            values = flat
+        if not self.wire_arrays:
+            return values
+        flat = []
+        for value, n in zip(values, self.array_lengths):
+            if n:
+                flat.extend(value[:n])
+            else:
+                flat.append(value)
+        return flat
+
+    def frame(self, values, mav) -> tuple[bytes, bytes, int]:
+        """(frame, payload, CRC) of a message given as its wire values, with mav's ids and sequence number."""
         payload = self.struct.pack(*values)
         payload = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 drops trailing zero bytes, keeps one
         header = HEADER.pack(MAGIC_V2, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
                              self.msgid_low, self.msgid_high)
         crc = _crc(self.crc_extra, _crc(payload, _crc(header[1:], 0xFFFF)))
-        frame = header + payload + crc.to_bytes(2, "little")
+        return header + payload + crc.to_bytes(2, "little"), payload, crc
+
+    def pack(self, msg, mav) -> bytes:
+        frame, payload, crc = self.frame(self.wire_values(msg), mav)
         # what pymavlink's pack leaves on the message (the flight log reads the header from it)
         msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(frame)
         msg._header = mavlink.MAVLink_header(self.id, 0, 0, len(payload), mav.seq, mav.srcSystem, mav.srcComponent)
         return frame
+
+    def message(self, values):
+        """The pymavlink message with these wire values (no header or buffer yet)."""
+        args = self.arg_getter(values)
+        if self.arg_arrays:
+            args = list(args)
+            for i in self.arg_arrays:
+                args[i] = list(args[i])
+        return self.cls(*args)
 
     def decode(self, data: bytes):
         """The message in one whole unsigned frame, or None if its CRC is wrong."""
@@ -94,12 +111,7 @@ class MessageCodec:
             payload += bytes(size - length)  # put back the trailing zeros the sender dropped
         elif length > size:
             payload = payload[:size]  # a newer dialect's extensions: ignored, as pymavlink does
-        args = self.arg_getter(self.struct.unpack(payload))
-        if self.arg_arrays:
-            args = list(args)
-            for i in self.arg_arrays:
-                args[i] = list(args[i])
-        msg = self.cls(*args)
+        msg = self.message(self.struct.unpack(payload))
         msg._msgbuf = bytearray(data)
         msg._payload = msg._msgbuf[6:-2]  # (sic) pymavlink's offset
         msg._crc = crc

@@ -143,10 +143,12 @@ class HilServer:
             self._warned.add(key)
             self.say(text)
 
-    def _sensor_message(self, f):
-        return mavlink.MAVLink_hil_sensor_message(
-            f.time_us, f.accel[0], f.accel[1], f.accel[2], f.gyro[0], f.gyro[1], f.gyro[2], f.mag[0], f.mag[1],
-            f.mag[2], f.pressure_Pa / 100.0, 0.0, f.pressure_alt_m, f.temperature_C, f.fields_updated, 0)
+    @staticmethod
+    def sensor_values(f) -> tuple:
+        """The HIL_SENSOR of a sensor frame, as its wire values (UdpLink.send_values): hPa, no differential
+        pressure, sensor id 0."""
+        return (f.time_us, *f.accel, *f.gyro, *f.mag, f.pressure_Pa / 100.0, 0.0, f.pressure_alt_m, f.temperature_C,
+                f.fields_updated, 0)
 
     @staticmethod
     def gps_message(g):
@@ -196,7 +198,7 @@ class HilServer:
         self.frame = f = self.sensors.sample_plant(self.time_us, self.plant)
         if f.gps is not None:
             self.link.send(self.gps_message(f.gps))
-        data = self.link.send(self._sensor_message(f))
+        data = self.link.send_values(mavlink.MAVLink_hil_sensor_message, self.sensor_values(f))
         truth = None
         if self.truth_period_us and self.time_us >= self._truth_due_us:
             self._truth_due_us = self.time_us + self.truth_period_us

@@ -120,7 +120,7 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import stop_on_sigterm
+    from quadsitl.cli import settle_heap, stop_on_sigterm
 
     from quadsitl.log.recorders import attach_plant_log
 
@@ -131,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
     mode = "lockstep" if c.lockstep else f"real time ×{c.speed:g}"
     server.say(f"airframe {server.plant.model.airframe.name}, serving the simulator API on udp {c.host}:{c.port}, "
                f"{mode}, HIL {c.hil_rate_hz:g} Hz, physics {1 / server.plant.dt:g} Hz")
+    settle_heap()
     try:
         server.run()
     except KeyboardInterrupt:

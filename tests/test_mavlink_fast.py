@@ -61,6 +61,26 @@ def test_pack_gives_pymavlink_bytes_and_message_state(cls, args):
 
 
 @pytest.mark.parametrize("cls,args", CASES, ids=[f"{c.msgname}-{i}" for i, (c, _) in enumerate(CASES)])
+def test_send_values_sends_what_send_sends_numbered_and_taps_the_bytes(cls, args):
+    receiver = UdpLink("rx", 1, 1)
+    sent = []
+    by_message = UdpLink("a", 7, 51, remote=receiver.local, tap=lambda *a: sent.append(a))
+    by_values = UdpLink("b", 7, 51, remote=receiver.local, tap=lambda *a: sent.append(a))
+    try:
+        by_message.mav.seq = by_values.mav.seq = 255
+        values = mavlink_fast.CODECS[cls].wire_values(cls(*args))
+        for _ in range(2):  # the second frame carries the next sequence number, wrapped to 0
+            expected = by_message.send(cls(*args))
+            assert by_values.send_values(cls, values) == expected
+        assert by_message.mav.seq == by_values.mav.seq == 1 and expected[4] == 0
+        (_, _, raw, msg), (_, _, raw_v, msg_v) = sent[-2:]
+        assert raw_v == raw and msg_v is None and mavlink_fast.decode(raw_v) == msg
+    finally:
+        for link in (receiver, by_message, by_values):
+            link.close()
+
+
+@pytest.mark.parametrize("cls,args", CASES, ids=[f"{c.msgname}-{i}" for i, (c, _) in enumerate(CASES)])
 def test_decode_gives_pymavlink_message(cls, args):
     data = cls(*args).pack(codec(3, 1))
     ref = codec(1, 1).parse_buffer(data)[0]

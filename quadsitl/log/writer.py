@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 
-from quadsitl import __version__
+from quadsitl import __version__, mavlink_fast
 from quadsitl.errors import UserError
 from quadsitl.log.mcap_writer import LeanWriter
 from quadsitl.log.mavlink_record import RecordEncoder
@@ -132,7 +132,10 @@ class FlightLog:
         return self.schemas.message_class(schema)()
 
     def mavlink(self, t_us: int, link: str, direction: str, raw: bytes, msg) -> None:
-        """Record one MAVLink message: raw frame plus every decoded field, on /mavlink/LINK/DIR/NAME."""
+        """Record one MAVLink message: raw frame plus every decoded field, on /mavlink/LINK/DIR/NAME. msg None: the
+        frame one of ours sent with UdpLink.send_values, decoded here, off the frame's critical path."""
+        if msg is None:
+            msg = mavlink_fast.decode(raw)
         key = (link, direction, msg.get_msgId())
         entry = self._mavlink.get(key)
         if entry is None:
