@@ -44,6 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default ~/.local/state/quadsitl/params-instanceI.json, or $QUADSITL_STATE_DIR)")
     p.add_argument("--no-param-file", action="store_true", help="start from defaults and save nothing")
     options.add_log_arguments(p)
+    p.add_argument("--no-log-hil", action="store_true",
+                   help="leave the simulator link out of this log: our plant's log has it, both ways (quadsitl up "
+                        "and the Python API pass this when both processes log)")
     p.add_argument("--stats", metavar="FILE", help="write frame and CPU statistics as JSON on exit")
     p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
 
@@ -140,14 +143,15 @@ class Autopilot:
 
     # --- the HIL link -------------------------------------------------------------------------------------------
     def _hello(self) -> None:
-        """Until frames flow, tell the plant we are here (and ask for truth if the estimator needs it)."""
+        """Until frames flow, tell the plant we are here, and ask for its truth every frame if the estimator uses it,
+        else not at all (the sensor estimator has no use for it; the plant's own log keeps the truth)."""
         mav = self.mavlink
         self.hil.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0,
                                                     mav.MAV_STATE_STANDBY, 3))
-        if self.estimator.wants_truth():
-            self.hil.send(mav.MAVLink_command_long_message(0, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                           mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 4000, 0, 0, 0, 0,
-                                                           0))
+        interval_us = 4000 if self.estimator.wants_truth() else -1
+        self.hil.send(mav.MAVLink_command_long_message(0, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                       mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, interval_us, 0, 0, 0,
+                                                       0, 0))
 
     def handle(self, msg) -> None:
         kind = msg.get_type()

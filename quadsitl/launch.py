@@ -148,6 +148,8 @@ class VehicleSpec:
         for name, value in self.params.items():
             cmd += ["--param", f"{name}={value!r}"]
         cmd += self._log_args()
+        if not self.no_log:
+            cmd.append("--no-log-hil")  # the plant logs the link between them: once per vehicle, where it has time
         if self.quiet:
             cmd.append("--quiet")
         return cmd + self.autopilot_args

@@ -99,6 +99,15 @@ class MessageCodec:
                 args[i] = list(args[i])
         return self.cls(*args)
 
+    def payload_values(self, data: bytes) -> tuple:
+        """The struct values (wire order) of the payload of one MAVLink 2 frame of this message (CRC not checked)."""
+        length = data[1]
+        payload = data[10:10 + length]
+        size = self.struct.size
+        if length < size:
+            payload += bytes(size - length)
+        return self.struct.unpack(payload[:size])
+
     def decode(self, data: bytes):
         """The message in one whole unsigned frame, or None if its CRC is wrong."""
         length = data[1]

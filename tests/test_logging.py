@@ -148,9 +148,11 @@ def test_foxglove_pose_follows_the_truth(plant_log):
 def test_autopilot_channels(autopilot_log, plant_log):
     summary, topics = autopilot_log
     frames = len(plant_log[1]["/plant/sensors"])
-    for topic in ("/mavlink/hil/in/HIL_SENSOR", "/mavlink/hil/out/HIL_ACTUATOR_CONTROLS"):
-        assert abs(len(topics[topic]) - frames) <= 2, topic
-        assert _rate(topics[topic]) == pytest.approx(FRAME_HZ, rel=2e-3), topic
+    # the simulator link is in the plant's log, both ways, once per vehicle (the autopilot runs with --no-log-hil)
+    assert not [topic for topic in topics if topic.startswith("/mavlink/hil/")]
+    plant_topics = plant_log[1]
+    for topic in ("/mavlink/hil/out/HIL_SENSOR", "/mavlink/hil/in/HIL_ACTUATOR_CONTROLS", "/mavlink/hil/in/HEARTBEAT"):
+        assert topic in plant_topics, topic
     for topic in ("/autopilot/estimate", "/autopilot/control", "/autopilot/pid"):
         assert abs(len(topics[topic]) - frames / 2) <= 2, topic
         assert _rate(topics[topic]) == pytest.approx(STATE_HZ, rel=2e-3), topic
@@ -177,6 +179,30 @@ def test_autopilot_channels(autopilot_log, plant_log):
     assert (msg.lat, msg.relative_alt) == (gpi[-1][1].lat, gpi[-1][1].relative_alt)
     hello = topics["/mavlink/gcs/in/HEARTBEAT"]  # what the test's ground station sent
     assert len(hello) == 3 and all(m.type == mavlink.MAV_TYPE_GCS and m.src_system == 255 for _, m in hello)
+
+
+def test_an_autopilot_started_alone_logs_its_simulator_link_too(tmp_path):
+    # against a simulator that is not ours, nobody else would log the link
+    port = free_udp_port()
+    common = ["--log-dir", str(tmp_path), "--quiet"]
+    plant = subprocess.Popen([sys.executable, "-m", "quadsitl", "plant", "--port", str(port), "--lockstep",
+                              "--duration", "3", "--no-log", "--quiet"])
+    autopilot = subprocess.Popen([sys.executable, "-m", "quadsitl", "autopilot", "--plant", f"127.0.0.1:{port}",
+                                  "--gcs-port", str(free_udp_port()), "--api-port", str(free_udp_port()),
+                                  "--no-param-file", *common])
+    try:
+        assert plant.wait(60) == 0
+        autopilot.terminate()
+        assert autopilot.wait(30) == 0
+    finally:
+        for proc in (plant, autopilot):
+            if proc.poll() is None:
+                proc.kill()
+    (path,) = tmp_path.glob("*_autopilot.mcap")
+    _, topics = read(path)
+    for topic in ("/mavlink/hil/in/HIL_SENSOR", "/mavlink/hil/out/HIL_ACTUATOR_CONTROLS"):
+        assert abs(len(topics[topic]) - 3 * FRAME_HZ) <= 3, topic
+        assert _rate(topics[topic]) == pytest.approx(FRAME_HZ, rel=2e-3), topic
 
 
 def test_metadata_record(flight):

@@ -134,6 +134,38 @@ def test_mavlink_records_encode_as_protobuf_would_for_every_message_type():
             assert decoded.SerializeToString() == expected, cls.msgname
 
 
+def test_mavlink_records_from_the_frame_bytes_equal_those_from_the_decoded_message():
+    """encode_wire (the 250 Hz messages, from the frame alone) gives the record of the message pymavlink decodes from
+    the same frame; every message type without char fields has it, signed frames and dropped zeros included."""
+    import random
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from quadsitl.log.mavlink_record import RecordEncoder, reference_record
+    from quadsitl.mavlink import codec
+    from quadsitl.mavlink_fast import MessageCodec
+
+    rng = random.Random(4)
+    s = schemas()
+    mav = codec(7, 191)
+    signed = codec(9, 1)
+    signed.signing.secret_key, signed.signing.sign_outgoing = bytes(range(32)), True
+    checked = 0
+    for cls in sorted(set(mavlink.mavlink_map.values()), key=lambda c: c.id):
+        if "char" in cls.fieldtypes:
+            continue
+        pb_class, encoder, fast = s.mavlink_class(cls), RecordEncoder(cls), MessageCodec(cls)
+        for k, sender in enumerate((mav, mav, signed)):
+            sender.seq = 50 + k
+            raw = bytes(_random_message(cls, rng).pack(sender))
+            received = codec(1, 1).parse_buffer(raw)[0]
+            expected = reference_record(pb_class, cls, raw, received).SerializeToString()
+            decoded = pb_class.FromString(encoder.encode_wire(raw, fast.payload_values(raw)))
+            assert decoded.SerializeToString() == expected, cls.msgname
+            checked += 1
+    assert checked > 300
+
+
 def test_the_log_format_doc_holds_the_generated_channel_tables():
     """docs/log-format.md's tables are `python -m quadsitl.log.schema --markdown`: regenerate them when the table changes."""
     from pathlib import Path

@@ -83,6 +83,23 @@ def test_seed_airframes_fly_through_hil(airframe):
         sim.wait_landed(timeout=60)
 
 
+@pytest.mark.parametrize("estimator", ["truth", "sensors"])
+def test_the_plant_sends_truth_only_to_an_autopilot_that_estimates_with_it(estimator, tmp_path):
+    from quadsitl.log.reader import FlightLogs
+
+    with Simulation(lockstep=True, seed=2, estimator=estimator, script="arm; takeoff 4; hold 2",
+                    log_dir=str(tmp_path)) as sim:
+        sim.wait_statustext("script: hold 2 done", timeout=60)
+        assert abs(sim.height() - 4.0) < 0.3
+    logs = FlightLogs(sorted(tmp_path.glob("*_plant.mcap")))
+    frames = sum(1 for _ in logs.records({"/mavlink/hil/out/HIL_SENSOR"}))
+    truth = sum(1 for _ in logs.records({"/mavlink/hil/out/HIL_STATE_QUATERNION"}))
+    if estimator == "truth":  # asked for with SET_MESSAGE_INTERVAL 4000 µs: every frame
+        assert frames > 1000 and abs(truth - frames) <= 2
+    else:  # asked for none: the plant's log has the truth anyway
+        assert frames > 1000 and truth <= 2
+
+
 def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
     up = subprocess.Popen([sys.executable, "-m", "quadsitl", "up", "--instance", "9", "--no-log", "--speed", "2",
                            "--script", "arm; takeoff 6; hold 100"],

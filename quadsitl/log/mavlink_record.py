@@ -55,20 +55,40 @@ def reference_record(pb_class, msg_class, raw: bytes, msg):
 class RecordEncoder:
     """The protobuf bytes of one pymavlink message class's records, without building protobuf messages.
 
-    One function is generated per class, `lambda raw, m, h: b"".join([...])`, with the record's fields in number
-    order: the raw frame and header varints, runs of fixed-width scalars in one precompiled struct each (tags as
+    Two functions are generated per class, `lambda raw, m, h: b"".join([...])` from a message object and `lambda
+    raw, v: ...` from a MAVLink 2 frame's bytes and payload values, each with the record's fields in number order: the raw frame and header varints, runs of fixed-width scalars in one precompiled struct each (tags as
     constants), varints, strings and arrays through the helpers below. Written zeros decode like skipped ones."""
 
     def __init__(self, msg_class):
+        self._env = {"varint": varint, "_string": _string_field, "_varints": _varint_array, "_RAW": _RAW_TAG}
+
+        def attribute(name: str) -> str:
+            return f"m.{name}" if name.isidentifier() and not keyword.iskeyword(name) else f"getattr(m, {name!r})"
+
+        by_attribute = self._join(msg_class, attribute, ("h.srcSystem", "h.srcComponent", "h.seq"))
+        # from a MAVLink 2 frame's own bytes: its header bytes and its payload's struct values (wire order)
+        slots, start = {}, 0
+        for name, n in zip(msg_class.ordered_fieldnames, msg_class.array_lengths):
+            slots[name] = f"v[{start}:{start + n}]" if n else f"v[{start}]"
+            start += n or 1
+        by_wire = self._join(msg_class, slots.__getitem__, ("raw[5]", "raw[6]", "raw[4]"))
+        self._encode = eval(f"lambda raw, m, h: {by_attribute}", self._env)  # noqa: S307 (generated here)
+        self._encode_wire = eval(f"lambda raw, v: {by_wire}", self._env)  # noqa: S307
+
+    def _join(self, msg_class, value_of, header: tuple[str, str, str]) -> str:
+        """The expression joining a record's bytes, from each field's value expression (value_of(name)) and the
+        header's system, component and sequence expressions; its constants go into self._env."""
+        env = self._env
+
         def constant(value) -> str:
             key = f"_c{len(env)}"
             env[key] = value
             return key
 
-        env = {"varint": varint, "_string": _string_field, "_varints": _varint_array, "_RAW": _RAW_TAG}
+        system, component, seq = header
         # a byte's field (tag and varint) is a table lookup: no call for the header and the uint8_t fields
-        parts = ["_RAW, varint(len(raw)), raw", f"{constant(_byte_fields(2))}[h.srcSystem]",
-                 f"{constant(_byte_fields(3))}[h.srcComponent]", f"{constant(_byte_fields(4))}[h.seq]"]
+        parts = ["_RAW, varint(len(raw)), raw", f"{constant(_byte_fields(2))}[{system}]",
+                 f"{constant(_byte_fields(3))}[{component}]", f"{constant(_byte_fields(4))}[{seq}]"]
         run: list[tuple[bytes, str, str]] = []  # consecutive fixed-width scalars: tag, struct code, attribute
 
         def end_run() -> None:
@@ -82,7 +102,7 @@ class RecordEncoder:
         lengths = dict(zip(msg_class.ordered_fieldnames, msg_class.array_lengths))
         ctypes = dict(zip(msg_class.fieldnames, msg_class.fieldtypes))
         for number, (name, kind, ptype) in enumerate(mavlink_fields(msg_class), start=first):
-            attr = f"m.{name}" if name.isidentifier() and not keyword.iskeyword(name) else f"getattr(m, {name!r})"
+            attr = value_of(name)
             base = ptype.removesuffix("[]")
             if kind == "scalar" and base in FIXED:
                 code, wire_type = FIXED[base]
@@ -100,11 +120,16 @@ class RecordEncoder:
             else:
                 parts.append(f"_varints({constant(_tag(number, LENGTH))}, {attr})")
         end_run()
-        self._encode = eval(f"lambda raw, m, h: b''.join([{', '.join(parts)}])", env)  # noqa: S307 (generated above)
+        return f"b''.join([{', '.join(parts)}])"
 
     def encode(self, raw: bytes, msg) -> bytes:
         """The record of msg (pymavlink message) sent or received as the frame raw."""
         return self._encode(raw, msg, msg.get_header())
+
+    def encode_wire(self, raw: bytes, values) -> bytes:
+        """The same record from the MAVLink 2 frame raw and its payload's struct values (MessageCodec.payload_values):
+        no message object needed."""
+        return self._encode_wire(raw, values)
 
 
 def _byte_fields(number: int) -> list[bytes]:

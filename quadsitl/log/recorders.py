@@ -206,7 +206,7 @@ class PlantRecorder:
 
 
 class AutopilotRecorder:
-    def __init__(self, autopilot, sink: Sink, log_rate: float = DEFAULT_LOG_RATE_HZ):
+    def __init__(self, autopilot, sink: Sink, log_rate: float = DEFAULT_LOG_RATE_HZ, log_hil: bool = True):
         self.ap, self.sink = autopilot, sink
         s = schemas()
         self.status, self.event = s.message_class("quadsitl.Status")(), s.message_class("quadsitl.Event")()
@@ -238,7 +238,8 @@ class AutopilotRecorder:
         self.last_mission = None
         autopilot.frame_hooks.append(self.on_frame)
         autopilot.idle_hooks.append(self.work.idle)
-        tap_link(self, autopilot.hil)
+        if log_hil:  # else the plant's log holds the simulator link, both ways (see --no-log-hil)
+            tap_link(self, autopilot.hil)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
         if self.sink.log is not None:
@@ -451,7 +452,8 @@ def attach_autopilot_log(autopilot, args) -> Callable[[], None]:
              "instance": str(getattr(args, "instance", 0))}
     metadata = run_metadata(airframe, dict(autopilot.params.values), getattr(args, "seed", None), "autopilot", extra)
     sink = Sink(_open_log(args, airframe, "autopilot", metadata), view)
-    recorder = AutopilotRecorder(autopilot, sink, getattr(args, "log_rate", DEFAULT_LOG_RATE_HZ))
+    recorder = AutopilotRecorder(autopilot, sink, getattr(args, "log_rate", DEFAULT_LOG_RATE_HZ),
+                                 log_hil=not getattr(args, "no_log_hil", False))
     gcs = getattr(autopilot, "gcs", None)
     for link in getattr(gcs, "links", ()) or ():
         tap_link(recorder, getattr(link, "udp", link))

@@ -132,14 +132,15 @@ class FlightLog:
         return self.schemas.message_class(schema)()
 
     def mavlink(self, t_us: int, link: str, direction: str, raw: bytes, msg) -> None:
-        """Record one MAVLink message: raw frame plus every decoded field, on /mavlink/LINK/DIR/NAME. msg None: the
-        frame one of ours sent with UdpLink.send_values, decoded here, off the frame's critical path."""
-        if msg is None:
-            msg = mavlink_fast.decode(raw)
-        key = (link, direction, msg.get_msgId())
+        """Record one MAVLink message: raw frame plus every decoded field, on /mavlink/LINK/DIR/NAME.
+
+        The 250 Hz messages (mavlink_fast.HOT) in MAVLink 2 frames are encoded from the frame's own bytes, so msg may
+        be None for them (UdpLink.send_values builds none); anything else from the pymavlink message."""
+        codec = mavlink_fast.BY_ID.get(raw[7] | raw[8] << 8 | raw[9] << 16) if raw[0] == mavlink_fast.MAGIC_V2 else None
+        cls = codec.cls if codec is not None else type(msg)
+        key = (link, direction, cls.id)
         entry = self._mavlink.get(key)
         if entry is None:
-            cls = type(msg)
             self.schemas.mavlink_class(cls)  # builds the schema
             topic = f"/mavlink/{link}/{direction}/{cls.msgname}"
             sid = self._schema_id(f"mavlink.{cls.msgname}")
@@ -151,7 +152,10 @@ class FlightLog:
             entry = self._mavlink[key] = (Channel(self, cid, topic), encoder)
             self.channels[topic] = entry[0]
         channel, encoder = entry
-        channel.write_bytes(t_us, encoder.encode(raw, msg))
+        if codec is not None:
+            channel.write_bytes(t_us, encoder.encode_wire(raw, codec.payload_values(raw)))
+        else:
+            channel.write_bytes(t_us, encoder.encode(raw, msg))
 
     # --- durability ---------------------------------------------------------------------------------------------
     def flush(self) -> None:
