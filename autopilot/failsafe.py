@@ -18,6 +18,7 @@ from quadsitl.mission_items import MissionItem
 M = mavlink
 WARN, HOLD, RETURN, LAND = 0, 1, 2, 3
 STICK_LOSS_S = 1.0
+CHECK_PERIOD_US = 10_000  # 100 Hz of sim time, as PX4's commander checks (COMMANDER_MONITORING_INTERVAL)
 
 
 class Failsafes:
@@ -27,6 +28,7 @@ class Failsafes:
         self.fence_items: list[MissionItem] = []
         self._fence_local = None  # the fence in local NED, built once the origin is known
         self.fence_breached = False
+        self._check_due_us = 0
 
     @property
     def c(self):
@@ -42,6 +44,9 @@ class Failsafes:
 
     # --- the check loop -----------------------------------------------------------------------------------------
     def update(self, t_us: int) -> None:
+        if t_us < self._check_due_us:
+            return
+        self._check_due_us = t_us + CHECK_PERIOD_US
         c, p = self.c, self.ap.params
         if not c.armed or c.landed == LandedState.ON_GROUND:
             if not c.armed:

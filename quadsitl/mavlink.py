@@ -127,6 +127,15 @@ class UdpLink:
             self.tap(self.name, "out", data, msg)
         return data
 
+    def pack_again(self, frame: bytes, msg) -> bytes:
+        """msg as pack(msg) gives it, from the frame another link with our ids packed (only the number differs)."""
+        data = mavlink_fast.renumber(frame, self.mav.seq, msg.crc_extra) if not self.mav.signing.sign_outgoing \
+            else None
+        if data is None:
+            return self.pack(msg)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
+
     def send_values(self, cls, values, to: Address | None = None) -> bytes | None:
         """send(cls(...)) for a 250 Hz message given as its wire values (mavlink_fast.MessageCodec.wire_values),
         without building the message: the tap gets None for it and decodes the bytes when it has time."""

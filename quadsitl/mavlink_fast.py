@@ -140,6 +140,15 @@ def pack(msg, mav) -> bytes:
     return codec.pack(msg, mav)
 
 
+def renumber(frame: bytes, seq: int, crc_extra: int) -> bytes | None:
+    """An unsigned MAVLink 2 frame with another sequence number (and so another CRC); None for any other frame."""
+    if frame[0] != MAGIC_V2 or frame[2] & mavlink.MAVLINK_IFLAG_SIGNED:
+        return None
+    body = frame[1:4] + bytes((seq,)) + frame[5:-2]
+    crc = _crc(bytes((crc_extra,)), _crc(body, 0xFFFF))
+    return frame[:1] + body + crc.to_bytes(2, "little")
+
+
 def decode(data: bytes):
     """The HOT message a datagram holds, if it is exactly one plain frame of one; None: ask pymavlink."""
     if len(data) < FRAME_OVERHEAD or data[0] != MAGIC_V2 or data[2] or len(data) != FRAME_OVERHEAD + data[1]:

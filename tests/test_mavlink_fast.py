@@ -80,6 +80,29 @@ def test_send_values_sends_what_send_sends_numbered_and_taps_the_bytes(cls, args
             link.close()
 
 
+def test_a_frame_packed_again_by_another_link_is_what_that_link_would_pack():
+    rng = random.Random(8)
+    first, second = UdpLink("a", 1, 1), UdpLink("b", 1, 1)
+    try:
+        second.mav.seq = 77
+        for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_global_position_int_message,
+                    mavlink.MAVLink_sys_status_message, mavlink.MAVLink_hil_sensor_message):
+            args = _random_args(cls, rng, 0.3)
+            frame = first.pack(cls(*args))
+            expected = cls(*args).pack(_seq_codec(second.mav.seq))
+            assert second.pack_again(frame, cls(*args)) == expected
+        assert second.mav.seq == 81
+    finally:
+        first.close()
+        second.close()
+
+
+def _seq_codec(seq):
+    mav = codec(1, 1)
+    mav.seq = seq
+    return mav
+
+
 @pytest.mark.parametrize("cls,args", CASES, ids=[f"{c.msgname}-{i}" for i, (c, _) in enumerate(CASES)])
 def test_decode_gives_pymavlink_message(cls, args):
     data = cls(*args).pack(codec(3, 1))

@@ -146,11 +146,13 @@ class GroundInterface:
         if msg is None or self.in_blackout():
             return
         now = time.monotonic()
+        data = None
         for gl in ([link] if link else self.links):
             targets = [to] if to else gl.targets(now)
             if not targets:
                 continue
-            data = gl.udp.pack(msg)  # each link numbers its own frames, as each PX4 MAVLink instance does
+            # each link numbers its own frames, as each PX4 MAVLink instance does: packed once, renumbered per link
+            data = gl.udp.pack(msg) if data is None else gl.udp.pack_again(data, msg)
             for addr in targets:
                 gl.udp.send_bytes(data, addr)
             if gl.udp.tap:
