@@ -252,6 +252,8 @@ class Autopilot:
         if self._gcs_due_us is not None:
             self._update_gcs()
             return True
+        if self.gcs is not None and self.gcs.send_next():
+            return True
         return idle_step(self.idle_hooks)
 
     def run(self) -> None:
@@ -270,6 +272,7 @@ class Autopilot:
                     self.handle(msg)
             elif self.gcs is not None:
                 self.gcs.poll()  # keep answering the ground while the simulator is paused
+                self.gcs.send_due()
             if (self.last_frame_wall is not None and not self.link_lost
                     and time.monotonic() - self.last_frame_wall > loss_s):
                 self.link_lost = True

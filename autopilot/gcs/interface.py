@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import select
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -17,6 +18,7 @@ from quadsitl.mavlink import Address, LinkUrl, UdpLink
 
 PEER_MEMORY_S = 10.0  # keep sending telemetry to a peer this long after it last spoke
 MAX_STATUSTEXT = 50
+STREAM_STAGGER_US = 4_000  # a link's streams start this far apart (one 250 Hz frame), so no frame sends them all
 
 
 @dataclass
@@ -123,6 +125,7 @@ class GroundInterface:
         self._heartbeat_wall = 0.0
         self._heartbeat_sim = -10**12
         self._frame_cache: dict[str, object] = {}
+        self._pending: deque = deque()  # (stream name, builder, link) due and not sent yet
         self.blackout: tuple[int, int] | None = None  # sim µs window of a simulated link loss
         self._statustext_id = 0
         autopilot.commander.listeners.append(self._state_changed)
@@ -183,28 +186,44 @@ class GroundInterface:
         if t_us - self._heartbeat_sim >= 1_000_000 or now_wall - self._heartbeat_wall >= 1.0:
             self._heartbeat_sim, self._heartbeat_wall = t_us, now_wall
             self.send(telemetry.heartbeat(self.ap))
-        cache = self._frame_cache
-        cache.clear()
+        self.send_due()  # what an earlier update found due and there was no time for
+        self._frame_cache.clear()
+        pending = self._pending
         for gl in self.links:
             if (not gl.default_remote and not gl.peers) or t_us < gl.next_any_us:
                 continue
             soonest = t_us + 10_000_000
-            for name, builder, interval in gl.streams():
-                due = gl.next_due_us.get(name, 0)
+            for k, (name, builder, interval) in enumerate(gl.streams()):
+                due = gl.next_due_us.get(name)
+                if due is None:  # new on this link: staggered
+                    due = gl.next_due_us[name] = t_us + k * STREAM_STAGGER_US % interval
                 if t_us >= due:
                     due += interval  # keep the phase, so a 10 ms interval averages 100 Hz over 4 ms frames
                     if due <= t_us:
                         due = t_us + interval  # behind by more than an interval: start over from now
                     gl.next_due_us[name] = due
-                    msg = cache.get(name)
-                    if msg is None:
-                        msg = cache[name] = builder(self.ap)
-                    self.send(msg, gl)
+                    pending.append((name, builder, gl))
                 if due < soonest:
                     soonest = due
             gl.next_any_us = soonest
         self.missions.update(t_us)
         self.offboard.update(t_us)
+
+    def send_next(self) -> bool:
+        """Send one of the telemetry messages update() found due; False if none is left. The autopilot calls this in
+        the time it waits for the next sensor frame, so that frame waits for one message at most, not for all."""
+        if not self._pending:
+            return False
+        name, builder, gl = self._pending.popleft()
+        msg = self._frame_cache.get(name)
+        if msg is None:  # built once for every link that sends it this frame
+            msg = self._frame_cache[name] = builder(self.ap)
+        self.send(msg, gl)
+        return True
+
+    def send_due(self) -> None:
+        while self.send_next():
+            pass
 
     def poll(self) -> None:
         """Handle everything waiting on every link."""
