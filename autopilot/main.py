@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param-file", metavar="FILE", help="where changed parameters persist "
                    "(default ~/.local/state/quadsitl/params-instanceI.json, or $QUADSITL_STATE_DIR)")
     p.add_argument("--no-param-file", action="store_true", help="start from defaults and save nothing")
-    options.add_log_arguments(p)
+    options.add_log_arguments(p, rate=options.AUTOPILOT_LOG_RATE_HZ)
     p.add_argument("--no-log-hil", action="store_true",
                    help="leave the simulator link out of this log: our plant's log has it, both ways (quadsitl up "
                         "and the Python API pass this when both processes log)")

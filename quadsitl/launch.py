@@ -97,7 +97,7 @@ class VehicleSpec:
     truth_out: list[str] = field(default_factory=list)
     log_dir: str | None = None
     no_log: bool = False
-    log_rate: float | None = None  # None: the processes' default (options.DEFAULT_LOG_RATE_HZ)
+    log_rate: float | None = None  # None: each process's default (options.DEFAULT_LOG_RATE_HZ, AUTOPILOT_...)
     plant_args: list[str] = field(default_factory=list)
     autopilot_args: list[str] = field(default_factory=list)
     quiet: bool = False

@@ -97,16 +97,24 @@ def add_world_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-noise", action="store_true", help="noise-free sensors (the truth, at the sensor rates)")
 
 
-DEFAULT_LOG_RATE_HZ = 125.0  # every second 250 Hz frame: a rate controller's log without costing the run its pace
+# Rates of the per-frame state records. The plant's truth and motors: every second 250 Hz frame. The autopilot's
+# estimate, setpoints and PID terms: 50 Hz, the rate PX4's logger gives rate setpoints by default (its high-rate
+# profile is our --log-rate 250); the autopilot has the least time to spare in a lockstep frame.
+DEFAULT_LOG_RATE_HZ = 125.0
+AUTOPILOT_LOG_RATE_HZ = 50.0
 
 
-def add_log_arguments(p: argparse.ArgumentParser, where: str = "the MCAP log goes") -> None:
+def add_log_arguments(p: argparse.ArgumentParser, where: str = "the MCAP log goes",
+                      rate: float | None = DEFAULT_LOG_RATE_HZ) -> None:
+    """--log-dir, --no-log and --log-rate; rate None: each process's own default."""
     p.add_argument("--log-dir", metavar="DIR", help=f"where {where} (default logs/)")
     p.add_argument("--no-log", action="store_true", help="write no log")
-    p.add_argument("--log-rate", type=positive, default=DEFAULT_LOG_RATE_HZ, metavar="HZ",
+    default = (f"{rate:g}" if rate is not None else
+               f"{DEFAULT_LOG_RATE_HZ:g} for the plant, {AUTOPILOT_LOG_RATE_HZ:g} for the autopilot")
+    p.add_argument("--log-rate", type=positive, default=rate, metavar="HZ",
                    help="rate of the per-frame state records: plant truth and motors, autopilot estimate, control "
-                        f"and PID terms (default {DEFAULT_LOG_RATE_HZ:g}; the HIL rate or more: every frame); sensor "
-                        "samples and MAVLink messages are always logged whole")
+                        f"and PID terms (default {default}; the HIL rate or more: every frame); sensor samples and "
+                        "MAVLink messages are always logged whole")
 
 
 def is_lockstep(args: argparse.Namespace) -> bool:

@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where every vehicle sends GCS telemetry (default 14550, QGroundControl's)")
     p.add_argument("--mavlink", metavar="URL", action="append", default=[],
                    help="extra autopilot link (udpout:HOST:PORT, udpin:HOST:PORT)")
-    options.add_log_arguments(p, "the MCAP logs go")
+    options.add_log_arguments(p, "the MCAP logs go", rate=None)
     from quadsitl.log import live
 
     live.add_arguments(p, save_help="write the live view of every vehicle to one rerun recording")

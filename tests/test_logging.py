@@ -29,7 +29,8 @@ from tools.simulation import Simulation
 pytestmark = pytest.mark.stack
 RERUN = str(Path(sys.executable).with_name("rerun"))
 FRAME_HZ = 250.0
-STATE_HZ = 125.0  # truth, motors, estimate, control, PID: quadsitl.options.DEFAULT_LOG_RATE_HZ
+STATE_HZ = 125.0  # truth and motors: quadsitl.options.DEFAULT_LOG_RATE_HZ
+AUTOPILOT_STATE_HZ = 50.0  # estimate, control, PID: quadsitl.options.AUTOPILOT_LOG_RATE_HZ
 
 
 def quadsitl(*args, check=True, timeout=120):
@@ -154,8 +155,8 @@ def test_autopilot_channels(autopilot_log, plant_log):
     for topic in ("/mavlink/hil/out/HIL_SENSOR", "/mavlink/hil/in/HIL_ACTUATOR_CONTROLS", "/mavlink/hil/in/HEARTBEAT"):
         assert topic in plant_topics, topic
     for topic in ("/autopilot/estimate", "/autopilot/control", "/autopilot/pid"):
-        assert abs(len(topics[topic]) - frames / 2) <= 2, topic
-        assert _rate(topics[topic]) == pytest.approx(STATE_HZ, rel=2e-3), topic
+        assert abs(len(topics[topic]) - frames / 5) <= 2, topic
+        assert _rate(topics[topic]) == pytest.approx(AUTOPILOT_STATE_HZ, rel=2e-3), topic
     assert 10.0 <= _rate(topics["/autopilot/status"]) < 12.0
     texts = [m.text for _, m in topics["/autopilot/events"]]
     assert "Armed" in texts and "Landing detected" in texts and "Mode LAND" in texts
@@ -164,7 +165,7 @@ def test_autopilot_channels(autopilot_log, plant_log):
     assert {"TAKEOFF", "HOLD", "LAND"} <= set(modes)
     # the estimate tracks the truth, the setpoint is where the script sent the vehicle
     truth = dict(plant_log[1]["/plant/truth"])
-    errors = [math.dist(m.position, truth[t].position_ned) for t, m in topics["/autopilot/estimate"][2000::50]
+    errors = [math.dist(m.position, truth[t].position_ned) for t, m in topics["/autopilot/estimate"][800::3]
               if t in truth]
     assert max(errors) < 1.0
     setpoints = [m.position_sp for _, m in topics["/autopilot/control"] if not math.isnan(m.position_sp[0])]

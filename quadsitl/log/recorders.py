@@ -28,7 +28,7 @@ from typing import Callable
 from quadsitl.log.flat import FlatEncoder
 from quadsitl.log.schema import schemas
 from quadsitl.log.writer import FlightLog, log_path, run_metadata
-from quadsitl.options import DEFAULT_LOG_RATE_HZ
+from quadsitl.options import AUTOPILOT_LOG_RATE_HZ, DEFAULT_LOG_RATE_HZ
 from sitl.sensors.base import Schedule  # the sensors' own: a rate in sim time that keeps its phase
 
 POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz at the 250 Hz HIL rate)
@@ -206,7 +206,7 @@ class PlantRecorder:
 
 
 class AutopilotRecorder:
-    def __init__(self, autopilot, sink: Sink, log_rate: float = DEFAULT_LOG_RATE_HZ, log_hil: bool = True):
+    def __init__(self, autopilot, sink: Sink, log_rate: float = AUTOPILOT_LOG_RATE_HZ, log_hil: bool = True):
         self.ap, self.sink = autopilot, sink
         s = schemas()
         self.status, self.event = s.message_class("quadsitl.Status")(), s.message_class("quadsitl.Event")()
@@ -438,7 +438,7 @@ def attach_plant_log(server, args) -> Callable[[], None]:
              "instance": str(getattr(args, "instance", 0))}
     metadata = run_metadata(airframe, None, getattr(args, "seed", None), "plant", extra)
     sink = Sink(_open_log(args, airframe, "plant", metadata), view)
-    recorder = PlantRecorder(server, sink, getattr(args, "log_rate", DEFAULT_LOG_RATE_HZ))
+    recorder = PlantRecorder(server, sink, getattr(args, "log_rate", None) or DEFAULT_LOG_RATE_HZ)
     return _closer(recorder, sink, "plant", getattr(args, "quiet", False))
 
 
@@ -452,7 +452,7 @@ def attach_autopilot_log(autopilot, args) -> Callable[[], None]:
              "instance": str(getattr(args, "instance", 0))}
     metadata = run_metadata(airframe, dict(autopilot.params.values), getattr(args, "seed", None), "autopilot", extra)
     sink = Sink(_open_log(args, airframe, "autopilot", metadata), view)
-    recorder = AutopilotRecorder(autopilot, sink, getattr(args, "log_rate", DEFAULT_LOG_RATE_HZ),
+    recorder = AutopilotRecorder(autopilot, sink, getattr(args, "log_rate", None) or AUTOPILOT_LOG_RATE_HZ,
                                  log_hil=not getattr(args, "no_log_hil", False))
     gcs = getattr(autopilot, "gcs", None)
     for link in getattr(gcs, "links", ()) or ():

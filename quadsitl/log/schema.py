@@ -157,14 +157,14 @@ CHANNELS: dict[str, tuple[str, str, str]] = {
     "/plant/wind": ("quadsitl.Wind", "every 5th frame (50 Hz)", "plant"),
     "/plant/sensors": ("quadsitl.SensorFrame", "every frame (250 Hz)", "plant"),
     "/plant/gps": ("quadsitl.GpsSample", "each fix sent (10 Hz)", "plant"),
-    "/autopilot/estimate": ("quadsitl.Estimate", "125 Hz by default (`--log-rate`)", "autopilot"),
+    "/autopilot/estimate": ("quadsitl.Estimate", "50 Hz by default (`--log-rate`)", "autopilot"),
     "/autopilot/control": ("quadsitl.ControlStatus", "with /autopilot/estimate", "autopilot"),
     "/autopilot/pid": ("quadsitl.PidTerms", "with /autopilot/estimate", "autopilot"),
     "/autopilot/status": ("quadsitl.Status", "10 Hz and on change", "autopilot"),
     "/autopilot/mission": ("quadsitl.Mission", "on change", "autopilot"),
     "/autopilot/events": ("quadsitl.Event", "as they happen", "autopilot"),
     "/autopilot/log": ("foxglove.Log", "as they happen", "autopilot: the events again, for Foxglove's and rerun's log views"),
-    "/mavlink/LINK/DIR/NAME": ("mavlink.NAME", "every message", "both: LINK is hil, gcs, api, ...; DIR in or out"),
+    "/mavlink/LINK/DIR/NAME": ("mavlink.NAME", "every message", "both: LINK is hil (in the plant's log), gcs, api, ...; DIR in or out"),
 }
 
 
