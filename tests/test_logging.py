@@ -178,6 +178,9 @@ def test_autopilot_channels(autopilot_log, plant_log):
     parser = mavlink.MAVLink(None)
     msg = parser.decode(bytearray(gpi[-1][1].raw_frame))
     assert (msg.lat, msg.relative_alt) == (gpi[-1][1].lat, gpi[-1][1].relative_alt)
+    for link in ("gcs", "api"):  # one message sent on both links: each record has its own link's frame and number
+        for _, m in topics[f"/mavlink/{link}/out/ATTITUDE"][::25]:
+            assert m.packet_seq == m.raw_frame[4] and m.src_system == m.raw_frame[5]
     hello = topics["/mavlink/gcs/in/HEARTBEAT"]  # what the test's ground station sent
     assert len(hello) == 3 and all(m.type == mavlink.MAV_TYPE_GCS and m.src_system == 255 for _, m in hello)
 

@@ -125,13 +125,16 @@ def test_mavlink_records_encode_as_protobuf_would_for_every_message_type():
     mav = codec(7, 191)
     for cls in sorted(set(mavlink.mavlink_map.values()), key=lambda c: c.id):
         pb_class, encoder = s.mavlink_class(cls), RecordEncoder(cls)
-        for k in range(3):
+        for k in range(4):  # the last one as a MAVLink 1 frame, where the message id fits one
             msg = _random_message(cls, rng)
-            mav.seq = k * 100
-            raw = msg.pack(mav)
+            mav.seq = k * 60
+            if k == 3 and cls.id > 255:
+                continue
+            raw = msg.pack(mav, force_mavlink1=k == 3)
             expected = reference_record(pb_class, cls, raw, msg).SerializeToString()
             decoded = pb_class.FromString(encoder.encode(raw, msg))
             assert decoded.SerializeToString() == expected, cls.msgname
+            assert encoder.encode_with_fields(raw, encoder.encode_fields(msg)) == encoder.encode(raw, msg)
 
 
 def test_mavlink_records_from_the_frame_bytes_equal_those_from_the_decoded_message():

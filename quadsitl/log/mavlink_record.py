@@ -13,6 +13,8 @@ import struct
 
 from quadsitl.log.schema import MAVLINK_HEADER, mavlink_fields
 
+MAGIC_V2 = 0xFD  # MAVLink 2's start byte; 0xFE starts a MAVLink 1 frame
+
 VARINT, FIXED64, LENGTH, FIXED32 = 0, 1, 2, 5
 FIXED = {"float": ("f", FIXED32), "double": ("d", FIXED64)}
 _SMALL = [bytes((v,)) for v in range(128)]
@@ -55,8 +57,9 @@ def reference_record(pb_class, msg_class, raw: bytes, msg):
 class RecordEncoder:
     """The protobuf bytes of one pymavlink message class's records, without building protobuf messages.
 
-    Two functions are generated per class, `lambda raw, m, h: b"".join([...])` from a message object and `lambda
-    raw, v: ...` from a MAVLink 2 frame's bytes and payload values, each with the record's fields in number order: the raw frame and header varints, runs of fixed-width scalars in one precompiled struct each (tags as
+    Functions are generated per class: from a message object, its header part `lambda raw, h: b"".join([...])` and
+    its fields part `lambda m: ...` apart (a message sent on two links is encoded once); from a MAVLink 2 frame's bytes
+    and payload values, `lambda raw, v: ...`. The header fields always come from the frame's bytes. Each has the record's fields in number order: the raw frame and header varints, runs of fixed-width scalars in one precompiled struct each (tags as
     constants), varints, strings and arrays through the helpers below. Written zeros decode like skipped ones."""
 
     def __init__(self, msg_class):
@@ -65,30 +68,40 @@ class RecordEncoder:
         def attribute(name: str) -> str:
             return f"m.{name}" if name.isidentifier() and not keyword.iskeyword(name) else f"getattr(m, {name!r})"
 
-        by_attribute = self._join(msg_class, attribute, ("h.srcSystem", "h.srcComponent", "h.seq"))
+        # the header part from the frame's own bytes (system, component, sequence: MAVLink 2, then 1), the fields
+        # part apart: a message sent on several links is one object with one fields part, and one header
+        self._encode_head_v2 = eval(f"lambda raw: b''.join([{self._head(('raw[5]', 'raw[6]', 'raw[4]'))}])",
+                                    self._env)  # noqa: S307 (generated here)
+        self._encode_head_v1 = eval(f"lambda raw: b''.join([{self._head(('raw[3]', 'raw[4]', 'raw[2]'))}])",
+                                    self._env)  # noqa: S307
+        self._encode_fields = eval(f"lambda m: b''.join([{self._fields(msg_class, attribute)}])",
+                                   self._env)  # noqa: S307
         # from a MAVLink 2 frame's own bytes: its header bytes and its payload's struct values (wire order)
         slots, start = {}, 0
         for name, n in zip(msg_class.ordered_fieldnames, msg_class.array_lengths):
             slots[name] = f"v[{start}:{start + n}]" if n else f"v[{start}]"
             start += n or 1
-        by_wire = self._join(msg_class, slots.__getitem__, ("raw[5]", "raw[6]", "raw[4]"))
-        self._encode = eval(f"lambda raw, m, h: {by_attribute}", self._env)  # noqa: S307 (generated here)
-        self._encode_wire = eval(f"lambda raw, v: {by_wire}", self._env)  # noqa: S307
+        wire = f"{self._head(('raw[5]', 'raw[6]', 'raw[4]'))}, {self._fields(msg_class, slots.__getitem__)}"
+        self._encode_wire = eval(f"lambda raw, v: b''.join([{wire}])", self._env)  # noqa: S307
 
-    def _join(self, msg_class, value_of, header: tuple[str, str, str]) -> str:
-        """The expression joining a record's bytes, from each field's value expression (value_of(name)) and the
-        header's system, component and sequence expressions; its constants go into self._env."""
-        env = self._env
+    def _constant(self, value) -> str:
+        key = f"_c{len(self._env)}"
+        self._env[key] = value
+        return key
 
-        def constant(value) -> str:
-            key = f"_c{len(env)}"
-            env[key] = value
-            return key
-
+    def _head(self, header: tuple[str, str, str]) -> str:
+        """The record's raw frame and header fields, from the system, component and sequence expressions."""
         system, component, seq = header
         # a byte's field (tag and varint) is a table lookup: no call for the header and the uint8_t fields
-        parts = ["_RAW, varint(len(raw)), raw", f"{constant(_byte_fields(2))}[{system}]",
-                 f"{constant(_byte_fields(3))}[{component}]", f"{constant(_byte_fields(4))}[{seq}]"]
+        return ", ".join(["_RAW, varint(len(raw)), raw", f"{self._constant(_byte_fields(2))}[{system}]",
+                          f"{self._constant(_byte_fields(3))}[{component}]",
+                          f"{self._constant(_byte_fields(4))}[{seq}]"])
+
+    def _fields(self, msg_class, value_of) -> str:
+        """The message's fields, in number order, from each field's value expression (value_of(name)); the
+        constants go into self._env."""
+        constant = self._constant
+        parts = []
         run: list[tuple[bytes, str, str]] = []  # consecutive fixed-width scalars: tag, struct code, attribute
 
         def end_run() -> None:
@@ -120,11 +133,20 @@ class RecordEncoder:
             else:
                 parts.append(f"_varints({constant(_tag(number, LENGTH))}, {attr})")
         end_run()
-        return f"b''.join([{', '.join(parts)}])"
+        return ", ".join(parts)
 
     def encode(self, raw: bytes, msg) -> bytes:
         """The record of msg (pymavlink message) sent or received as the frame raw."""
-        return self._encode(raw, msg, msg.get_header())
+        return self.encode_with_fields(raw, self._encode_fields(msg))
+
+    def encode_fields(self, msg) -> bytes:
+        """The fields part of msg's record (encode_with_fields puts a frame's header part before it)."""
+        return self._encode_fields(msg)
+
+    def encode_with_fields(self, raw: bytes, fields: bytes) -> bytes:
+        """The record of the frame raw, given encode_fields of its message."""
+        head = self._encode_head_v2 if raw[0] == MAGIC_V2 else self._encode_head_v1
+        return head(raw) + fields
 
     def encode_wire(self, raw: bytes, values) -> bytes:
         """The same record from the MAVLink 2 frame raw and its payload's struct values (MessageCodec.payload_values):

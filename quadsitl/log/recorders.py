@@ -33,6 +33,7 @@ from sitl.sensors.base import Schedule  # the sensors' own: a rate in sim time t
 
 POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz at the 250 Hz HIL rate)
 STATUS_PERIOD_US = 100_000
+STATUS_CHECK_HZ = 50.0  # mode, arming, mission progress: recorded within 20 ms of a change (events: at once)
 RUN_STAMP_ENV = "QUADSITL_RUN_STAMP"  # set by `quadsitl up`, so both processes' files share one name
 MAX_QUEUE = 512  # queued items (records or MAVLink messages) before a recorder writes in line
 RERUN_ENV = "QUADSITL_RERUN"  # set by `quadsitl up --rerun*`: JSON {"url", "recording_id"} of the live view
@@ -232,6 +233,7 @@ class AutopilotRecorder:
         self.w_event, self.w_log = ch("/autopilot/events", "quadsitl.Event"), ch("/autopilot/log", Log)
         self.pending_mavlink: list = []
         self.state_due = Schedule(log_rate)  # estimate, control and PID terms
+        self.status_check_due = Schedule(STATUS_CHECK_HZ)  # status and mission: looked at for changes this often
         self.events_seen = 0
         self.status_due_us = 0
         self.last_status = None
@@ -261,6 +263,12 @@ class AutopilotRecorder:
         if self.state_due.due(t):
             self._state(autopilot, t)
         c = autopilot.commander
+        events = c.events
+        while self.events_seen < len(events):  # each at its own time
+            self._event(events[self.events_seen])
+            self.events_seen += 1
+        if not self.status_check_due.due(t):
+            return
         mission = self._mission_state(c, autopilot.estimator.estimate)
         status = (c.mode, c.armed, c.landed, c.failsafe, mission[1], len(mission[0]), c.home)
         if status != self.last_status or t >= self.status_due_us:
@@ -270,10 +278,6 @@ class AutopilotRecorder:
         if mission[3] != self.last_mission:
             self.last_mission = mission[3]
             self._mission(t, mission)
-        events = c.events
-        while self.events_seen < len(events):
-            self._event(events[self.events_seen])
-            self.events_seen += 1
 
     def _state(self, autopilot, t: int) -> None:
         """Estimate, cascade setpoints and mixer output, PID terms: packed now, written later."""

@@ -105,6 +105,7 @@ class FlightLog:
         self.channels: dict[str, Channel] = {}
         self._mavlink: dict[tuple[str, str, int], tuple[Channel, RecordEncoder]] = {}
         self._encoders: dict[type, RecordEncoder] = {}
+        self._last_fields: tuple[object, bytes] = (None, b"")  # the last message recorded, its fields part
         self._flush_at = time.monotonic() + FLUSH_S
         self.closed = False
         self.writer.flush()
@@ -154,8 +155,10 @@ class FlightLog:
         channel, encoder = entry
         if codec is not None:
             channel.write_bytes(t_us, encoder.encode_wire(raw, codec.payload_values(raw)))
-        else:
-            channel.write_bytes(t_us, encoder.encode(raw, msg))
+            return
+        if msg is not self._last_fields[0]:  # the same message on the next link: its fields are encoded already
+            self._last_fields = (msg, encoder.encode_fields(msg))
+        channel.write_bytes(t_us, encoder.encode_with_fields(raw, self._last_fields[1]))
 
     # --- durability ---------------------------------------------------------------------------------------------
     def flush(self) -> None:
