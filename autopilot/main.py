@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="estimate from the sensors (default) or use the simulator's ground truth")
     p.add_argument("--control", choices=("fast", "reference"), default="fast",
                    help="the control cascade compiled (default) or its readable reference: the same commands")
+    p.add_argument("--filter", choices=("fast", "reference"), default="fast",
+                   help="the sensor estimator's 250 Hz part compiled (default) or its readable reference: the same "
+                        "estimate")
     p.add_argument("--script", metavar="STEPS", help="fly these steps on the sim clock, e.g. 'arm; takeoff 10; land'")
     p.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                    help="set a parameter at start (repeatable)")
@@ -310,7 +313,13 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
         raise UserError(f"--param: {exc}") from None
 
     def make_estimator(p):
-        return TruthEstimator() if p["EST_TRUTH"] else ComplementaryEstimator(p)
+        if p["EST_TRUTH"]:
+            return TruthEstimator()
+        if args.filter == "fast":
+            from autopilot.estimator.fast import FastComplementaryEstimator
+
+            return FastComplementaryEstimator(p)
+        return ComplementaryEstimator(p)
 
     script = ScriptRunner(parse(args.script)) if args.script else None
     plant = parse_endpoint(args.plant) if args.plant else (HOST, ports.simulator)

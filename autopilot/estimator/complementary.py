@@ -138,7 +138,17 @@ class ComplementaryEstimator(Estimator):
             return
         if self.mag is not None and t - self.aligned_at < 200_000:
             self._align(ax, ay, az)  # keep re-aligning during the first 0.2 s, until the mag has reported
+        self._propagate(t, dt, ax, ay, az, gx, gy, gz)
+        est.baro_ok = t - self.baro_us < SENSOR_TIMEOUT_US
+        est.mag_ok = t - self.mag_us < SENSOR_TIMEOUT_US
+        est.gps_ok = est.gps_ok and t - self.gps_us < GPS_TIMEOUT_US
+        est.position_ok = (est.gps_ok and est.attitude_ok and self.origin_us is not None
+                           and t - self.origin_us > ORIGIN_SETTLE_US and self.baro_ref is not None)
 
+    def _propagate(self, t: int, dt: float, ax: float, ay: float, az: float, gx: float, gy: float, gz: float) -> None:
+        """One IMU sample: the attitude (gyro, corrected toward the accelerometer or GPS and the magnetometer), then
+        position and velocity predicted with the acceleration (fast.py compiles this part)."""
+        est = self.estimate
         r = self._dcm()
         cx = cy = cz = 0.0
         if self.tilt_error is not None:
@@ -204,11 +214,6 @@ class ComplementaryEstimator(Estimator):
         est.velocity = [north.velocity, east.velocity, down.velocity]
         est.time_us = t
         self.history.append((t, pn, pe, pd, self.force_integral))
-        est.baro_ok = t - self.baro_us < SENSOR_TIMEOUT_US
-        est.mag_ok = t - self.mag_us < SENSOR_TIMEOUT_US
-        est.gps_ok = est.gps_ok and t - self.gps_us < GPS_TIMEOUT_US
-        est.position_ok = (est.gps_ok and est.attitude_ok and self.origin_us is not None
-                           and t - self.origin_us > ORIGIN_SETTLE_US and self.baro_ref is not None)
 
     # --- barometer ----------------------------------------------------------------------------------------------
     def _on_baro(self, t: int, pressure_Pa: float, temperature: float) -> None:
