@@ -195,7 +195,11 @@ class Autopilot:
         if self.link_lost:
             self.link_lost = False
             self._link_back()
-        self._update_gcs()  # the last frame's, if the plant was quicker than our idle time
+        # the last frame's ground-link update and telemetry, what idle time did not cover, before anything of this
+        # frame: a ground station sees the same order of messages at any speed (mission tests time events by it)
+        self._update_gcs()
+        if self.gcs is not None:
+            self.gcs.send_due()
         if self.last_us is not None and t <= self.last_us:
             if self.last_answer:  # a resent frame: answer it again, change nothing
                 self.hil.send_bytes(self.last_answer)
