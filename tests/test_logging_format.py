@@ -11,8 +11,9 @@ from quadsitl.log.reader import FlightLogs
 from quadsitl.log.schema import MESSAGES, schemas
 
 
-def _write(writer_class, stream):
-    w = writer_class(stream, chunk_size=4096)
+def _write(writer_class, stream, work_every: int = 0, chunk_size: int = 4096):
+    """2000 records on two channels; work_every > 0: a lean writer's closing work() done after every that many."""
+    w = writer_class(stream, chunk_size=chunk_size)
     w.start(profile="quadsitl", library="test")
     w.add_metadata("quadsitl", {"process": "test", "seed": "7"})
     s = schemas()
@@ -23,6 +24,10 @@ def _write(writer_class, stream):
     for i in range(2000):
         m = cls(time_us=i * 4000, position_ned=[i * 0.1, 0.0, -1.0], on_ground=i % 2 == 0)
         w.add_message(a if i % 3 else b, i * 4_000_000, m.SerializeToString(), i * 4_000_000, i)
+        if work_every and i % work_every == 0:
+            w.work()
+            if i % 500 == 0:
+                w.flush_soon()
     w.finish()
     return stream.getvalue()
 
@@ -44,6 +49,31 @@ def test_lean_writer_reads_back_like_the_reference():
     assert len(summary.chunk_indexes) > 10  # small chunks: what a kill can take is small
     for index in summary.chunk_indexes:  # the index points at real chunks with their message indexes
         assert index.message_index_offsets and index.compression == "zstd"
+
+
+@pytest.mark.parametrize("work_every", [1, 7])
+def test_chunks_closed_piece_by_piece_read_back_the_same(work_every):
+    # chunks big enough for several pieces each; with work_every 7 a chunk fills before the last one is closed
+    pieced = _write(LeanWriter, io.BytesIO(), work_every=work_every, chunk_size=40_000)
+    assert _content(pieced) == _content(_write(Writer, io.BytesIO(), chunk_size=40_000))
+    assert len(make_reader(io.BytesIO(pieced)).get_summary().chunk_indexes) > 3
+
+
+def test_a_chunk_being_closed_reaches_the_file_when_its_last_piece_is_done():
+    stream = io.BytesIO()
+    w = LeanWriter(stream, chunk_size=1 << 20)
+    w.start()
+    sid = w.register_schema("s", "protobuf", b"")
+    cid = w.register_channel("/t", "protobuf", sid, {})
+    for i in range(3000):
+        w.add_message(cid, i, bytes(40), i)
+    size = len(stream.getvalue())
+    w.flush_soon()
+    assert len(stream.getvalue()) == size  # nothing written yet: the closing has not started
+    steps = 0
+    while w.work():
+        steps += 1
+    assert steps > 10 and len(stream.getvalue()) > size  # compressed in pieces, then written
 
 
 def test_reader_recovers_every_whole_chunk_of_a_cut_file(tmp_path):

@@ -239,6 +239,11 @@ STREAMS = {
 BY_ID = {getattr(S, f"MAVLINK_MSG_ID_{name}"): name for name in STREAMS}
 
 
+def message_classes() -> list[type]:
+    """The pymavlink classes of what the ground links send all the time: the streams, and STATUSTEXT."""
+    return [S.mavlink_map[msg_id] for msg_id in BY_ID] + [S.MAVLink_statustext_message]
+
+
 def _i16(value: float) -> int:
     return int(max(-32768, min(32767, round(value))))
 

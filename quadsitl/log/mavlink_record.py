@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import keyword
 import struct
+from functools import cached_property
 
 from quadsitl.log.schema import MAVLINK_HEADER, mavlink_fields
 
@@ -63,26 +64,46 @@ class RecordEncoder:
     constants), varints, strings and arrays through the helpers below. Written zeros decode like skipped ones."""
 
     def __init__(self, msg_class):
+        self.msg_class = msg_class
         self._env = {"varint": varint, "_string": _string_field, "_varints": _varint_array, "_RAW": _RAW_TAG}
 
+    # each function is generated the first time it is needed (compiling one costs ~0.3 ms)
+    def _compile(self, arguments: str, parts: str):
+        return eval(f"lambda {arguments}: b''.join([{parts}])", self._env)  # noqa: S307 (generated here)
+
+    @cached_property
+    def _encode_head_v2(self):
+        """The header part from a MAVLink 2 frame's own bytes: system, component, sequence."""
+        return self._compile("raw", self._head(("raw[5]", "raw[6]", "raw[4]")))
+
+    @cached_property
+    def _encode_head_v1(self):
+        return self._compile("raw", self._head(("raw[3]", "raw[4]", "raw[2]")))
+
+    @cached_property
+    def _encode_fields(self):
+        """The fields part from the message object: a message sent on several links has one."""
         def attribute(name: str) -> str:
             return f"m.{name}" if name.isidentifier() and not keyword.iskeyword(name) else f"getattr(m, {name!r})"
 
-        # the header part from the frame's own bytes (system, component, sequence: MAVLink 2, then 1), the fields
-        # part apart: a message sent on several links is one object with one fields part, and one header
-        self._encode_head_v2 = eval(f"lambda raw: b''.join([{self._head(('raw[5]', 'raw[6]', 'raw[4]'))}])",
-                                    self._env)  # noqa: S307 (generated here)
-        self._encode_head_v1 = eval(f"lambda raw: b''.join([{self._head(('raw[3]', 'raw[4]', 'raw[2]'))}])",
-                                    self._env)  # noqa: S307
-        self._encode_fields = eval(f"lambda m: b''.join([{self._fields(msg_class, attribute)}])",
-                                   self._env)  # noqa: S307
-        # from a MAVLink 2 frame's own bytes: its header bytes and its payload's struct values (wire order)
+        return self._compile("m", self._fields(self.msg_class, attribute))
+
+    @cached_property
+    def _encode_wire(self):
+        """The whole record from a MAVLink 2 frame's own bytes and its payload's struct values (wire order)."""
         slots, start = {}, 0
-        for name, n in zip(msg_class.ordered_fieldnames, msg_class.array_lengths):
+        for name, n in zip(self.msg_class.ordered_fieldnames, self.msg_class.array_lengths):
             slots[name] = f"v[{start}:{start + n}]" if n else f"v[{start}]"
             start += n or 1
-        wire = f"{self._head(('raw[5]', 'raw[6]', 'raw[4]'))}, {self._fields(msg_class, slots.__getitem__)}"
-        self._encode_wire = eval(f"lambda raw, v: b''.join([{wire}])", self._env)  # noqa: S307
+        head = self._head(("raw[5]", "raw[6]", "raw[4]"))
+        return self._compile("raw, v", f"{head}, {self._fields(self.msg_class, slots.__getitem__)}")
+
+    def prepare(self, from_frame_bytes: bool) -> None:
+        """Generate now the functions a MAVLink 2 record will need (encode_wire's, or encode's), not in a frame."""
+        if from_frame_bytes:
+            self._encode_wire
+        else:
+            self._encode_head_v2, self._encode_fields
 
     def _constant(self, value) -> str:
         key = f"_c{len(self._env)}"

@@ -28,6 +28,7 @@ from mcap.writer import MCAP0_MAGIC
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 _MESSAGE_OPCODE = int(Opcode.MESSAGE)
+CLOSE_PIECE = 8 * 1024  # uncompressed bytes compressed per step of closing a chunk (~30 µs; files ~3 % bigger)
 
 
 def _message_index(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
@@ -52,6 +53,8 @@ class LeanWriter:
         self._counts: dict[int, int] = defaultdict(int)
         self._first = self._last = None
         self._chunks = 0
+        self._closing = None  # the job closing the last full chunk (a generator), if any
+        self._flush_when_closed = False
 
     # --- records outside chunks -------------------------------------------------------------------------------
     def _write_record(self, record) -> tuple[int, int]:
@@ -94,22 +97,64 @@ class LeanWriter:
                                publish_time)
         chunk += data
         if len(chunk) >= self.chunk_size:
-            self._finish_chunk()
+            self._close_chunk()
 
-    def _finish_chunk(self) -> None:
+    # --- closing chunks, piece by piece ---------------------------------------------------------------------
+    def _close_chunk(self) -> None:
+        """Hand the open chunk to a closing job (see work()) and open a new one. A job still running when the next
+        chunk fills is finished first, so chunks reach the file in order."""
         if not self._chunk:
             return
-        for channel_id, entries in self._index.items():
+        self.finish_closing()
+        self._closing = self._closing_steps(self._chunk, self._index)
+        self._chunk = bytearray()
+        self._index = defaultdict(list)
+
+    def work(self) -> bool:
+        """One piece (≤ CLOSE_PIECE bytes compressed, or one index) of closing the last full chunk; False if there
+        is none. Compressing a whole chunk at once takes 1–2 ms, which a process in lockstep would make its peer wait
+        for; its pieces fit the time the peer computes."""
+        if self._closing is None:
+            return False
+        try:
+            next(self._closing)
+        except StopIteration:
+            self._closing = None
+            if self._flush_when_closed:
+                self._flush_when_closed = False
+                self.stream.flush()
+        return True
+
+    def finish_closing(self) -> None:
+        while self.work():
+            pass
+
+    def _closing_steps(self, raw: bytearray, index: dict[int, list[tuple[int, int]]]):
+        """The closing job of one chunk: a generator that does a piece of it per next()."""
+        compressor = self._zstd.compressobj(size=len(raw))  # one zstd frame that states its size, as compress() makes
+        view, crc, parts = memoryview(raw), 0, []
+        for at in range(0, len(raw), CLOSE_PIECE):
+            piece = view[at:at + CLOSE_PIECE]
+            crc = zlib.crc32(piece, crc)
+            parts.append(compressor.compress(piece))
+            # compressed now, as a block of its own: zstd would otherwise gather 128 KiB and compress it in one go
+            parts.append(compressor.flush(zstandard.COMPRESSOBJ_FLUSH_BLOCK))
+            yield
+        parts.append(compressor.flush())
+        view.release()
+        compressed = b"".join(parts)
+        yield
+        for channel_id, entries in index.items():
             self._counts[channel_id] += len(entries)
-        times = [t for entries in self._index.values() for t, _ in entries]
-        start, end = min(times), max(times)
-        raw = bytes(self._chunk)
-        compressed = self._zstd.compress(raw)
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start,
-                      message_end_time=end, uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
+        start = min(min(entries)[0] for entries in index.values())  # (time, offset) pairs: the earliest time
+        end = max(max(entries)[0] for entries in index.values())
+        yield
+        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
+                      uncompressed_crc=crc, uncompressed_size=len(raw))
         chunk_start, chunk_length = self._write_record(chunk)
         offsets, index_start = {}, self._offset
-        for channel_id, entries in self._index.items():
+        for channel_id, entries in index.items():
+            yield
             offsets[channel_id] = self._offset
             data = _message_index(channel_id, entries)
             self.stream.write(data)
@@ -121,17 +166,22 @@ class LeanWriter:
         self._first = start if self._first is None else min(self._first, start)
         self._last = end if self._last is None else max(self._last, end)
         self._chunks += 1
-        self._chunk = bytearray()
-        self._index = defaultdict(list)
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the OS (not fsync)."""
-        self._finish_chunk()
+        self._close_chunk()
+        self.finish_closing()
         self.stream.flush()
+
+    def flush_soon(self) -> None:
+        """flush(), with the open chunk closed by work() pieces: the file is flushed when the last one is done."""
+        self._close_chunk()
+        self._flush_when_closed = True
 
     # --- the end ----------------------------------------------------------------------------------------------
     def finish(self) -> None:
-        self._finish_chunk()
+        self._close_chunk()
+        self.finish_closing()
         self._write_record(DataEnd(data_section_crc=0))
         summary_start = self._offset
         offsets = []

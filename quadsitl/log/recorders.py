@@ -25,6 +25,9 @@ from collections import deque
 from functools import partial
 from typing import Callable
 
+from pymavlink.dialects.v20 import common as mavlink
+
+from quadsitl import mavlink_fast
 from quadsitl.log.flat import FlatEncoder
 from quadsitl.log.schema import schemas
 from quadsitl.log.writer import FlightLog, log_path, run_metadata
@@ -36,6 +39,9 @@ STATUS_PERIOD_US = 100_000
 STATUS_CHECK_HZ = 50.0  # mode, arming, mission progress: recorded within 20 ms of a change (events: at once)
 RUN_STAMP_ENV = "QUADSITL_RUN_STAMP"  # set by `quadsitl up`, so both processes' files share one name
 MAX_QUEUE = 512  # queued items (records or MAVLink messages) before a recorder writes in line
+# what the simulator link carries all the time: record encoders built before the first frame
+HIL_LINK_MESSAGES = (*mavlink_fast.HOT, mavlink.MAVLink_heartbeat_message, mavlink.MAVLink_battery_status_message,
+                     mavlink.MAVLink_command_long_message)
 RERUN_ENV = "QUADSITL_RERUN"  # set by `quadsitl up --rerun*`: JSON {"url", "recording_id"} of the live view
 
 
@@ -61,6 +67,10 @@ class Sink:
             def emit(t_us, msg):
                 pass
         return emit
+
+    def idle_hooks(self, work: "WorkQueue") -> list[Callable[[], bool]]:
+        """A process's deferred work for this sink, in order: closing the log's last full chunk, then the queue."""
+        return ([self.log.idle] if self.log is not None else []) + [work.idle]
 
     def record(self, topic: str, encoder: FlatEncoder, later: "WorkQueue | None" = None
                ) -> Callable[[int, list], None]:
@@ -142,10 +152,12 @@ class PlantRecorder:
         self.pose = PoseInFrame(frame_id="ned")
         self.w_tf, self.w_pose = sink.channel("/plant/tf", FrameTransform), sink.channel("/plant/pose", PoseInFrame)
         self.work = WorkQueue()
+        if sink.log is not None:
+            sink.log.prepare_mavlink(HIL_LINK_MESSAGES)
         self.frames = 0
         self.state_due = Schedule(log_rate)  # truth and motors (sensors: every frame)
         server.frame_hooks.append(self.on_frame)
-        server.idle_hooks.append(self.work.idle)
+        server.idle_hooks.extend(sink.idle_hooks(self.work))
         tap_link(self, server.link)
 
     # --- hooks: snapshots only (see the module doc) --------------------------------------------------------------
@@ -239,9 +251,11 @@ class AutopilotRecorder:
         self.last_status = None
         self.last_mission = None
         autopilot.frame_hooks.append(self.on_frame)
-        autopilot.idle_hooks.append(self.work.idle)
+        autopilot.idle_hooks.extend(sink.idle_hooks(self.work))
         if log_hil:  # else the plant's log holds the simulator link, both ways (see --no-log-hil)
             tap_link(self, autopilot.hil)
+            if sink.log is not None:
+                sink.log.prepare_mavlink(HIL_LINK_MESSAGES)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
         if self.sink.log is not None:
@@ -461,4 +475,8 @@ def attach_autopilot_log(autopilot, args) -> Callable[[], None]:
     gcs = getattr(autopilot, "gcs", None)
     for link in getattr(gcs, "links", ()) or ():
         tap_link(recorder, getattr(link, "udp", link))
+    if gcs is not None and sink.log is not None:
+        from autopilot.gcs import telemetry
+
+        sink.log.prepare_mavlink(telemetry.message_classes())
     return _closer(recorder, sink, "autopilot", getattr(args, "quiet", False))

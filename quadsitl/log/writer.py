@@ -86,7 +86,7 @@ class Channel:
         self._add(self.id, t_ns, data, t_ns, self.count)
         log = self.log
         if time.monotonic() >= log._flush_at:
-            log.flush()
+            log.flush_soon()
 
 
 class FlightLog:
@@ -142,14 +142,11 @@ class FlightLog:
         key = (link, direction, cls.id)
         entry = self._mavlink.get(key)
         if entry is None:
-            self.schemas.mavlink_class(cls)  # builds the schema
             topic = f"/mavlink/{link}/{direction}/{cls.msgname}"
+            encoder = self._mavlink_encoder(cls)
             sid = self._schema_id(f"mavlink.{cls.msgname}")
             cid = self.writer.register_channel(topic, "protobuf", sid, {"link": link, "direction": direction,
                                                                             "msgid": str(cls.id)})
-            encoder = self._encoders.get(cls)
-            if encoder is None:  # one per message type, shared by the links and directions that carry it
-                encoder = self._encoders[cls] = RecordEncoder(cls)
             entry = self._mavlink[key] = (Channel(self, cid, topic), encoder)
             self.channels[topic] = entry[0]
         channel, encoder = entry
@@ -160,11 +157,35 @@ class FlightLog:
             self._last_fields = (msg, encoder.encode_fields(msg))
         channel.write_bytes(t_us, encoder.encode_with_fields(raw, self._last_fields[1]))
 
+    def _mavlink_encoder(self, cls) -> RecordEncoder:
+        """The record encoder of a MAVLink message type, one for every link and direction that carries it."""
+        encoder = self._encoders.get(cls)
+        if encoder is None:
+            self.schemas.mavlink_class(cls)  # builds the schema
+            encoder = self._encoders[cls] = RecordEncoder(cls)
+        return encoder
+
+    def prepare_mavlink(self, classes) -> None:
+        """Build the schemas and record encoders of these MAVLink message types now, before the frames: the first
+        record of a type costs ~1 ms, which a lockstep frame would otherwise pay (channels still appear when used)."""
+        for cls in classes:
+            self._mavlink_encoder(cls).prepare(from_frame_bytes=cls in mavlink_fast.CODECS)
+
     # --- durability ---------------------------------------------------------------------------------------------
     def flush(self) -> None:
         """Close the open chunk and push it to the OS: what a SIGKILL from now on cannot take away."""
         self.writer.flush()
         self._flush_at = time.monotonic() + FLUSH_S
+
+    def flush_soon(self) -> None:
+        """flush(), the chunk's closing done in pieces by idle() (a lean writer; the reference one flushes now)."""
+        getattr(self.writer, "flush_soon", self.writer.flush)()
+        self._flush_at = time.monotonic() + FLUSH_S
+
+    def idle(self) -> bool:
+        """One piece of closing the last full chunk (LeanWriter.work); False if there is none."""
+        work = getattr(self.writer, "work", None)
+        return bool(work is not None and work())
 
     def close(self) -> None:
         """Finish the file: the last chunk, the summary and the index."""
