@@ -70,7 +70,7 @@ class Sink:
 
     def idle_hooks(self, work: "WorkQueue") -> list[Callable[[], bool]]:
         """A process's deferred work for this sink, in order: closing the log's last full chunk, then the queue."""
-        return ([self.log.idle] if self.log is not None else []) + [work.idle]
+        return ([self.log.idle_step()] if self.log is not None else []) + [work.idle]
 
     def record(self, topic: str, encoder: FlatEncoder, later: "WorkQueue | None" = None
                ) -> Callable[[int, list], None]:
@@ -173,9 +173,11 @@ class PlantRecorder:
         if state or pose:
             x = p.x.copy()
             if state:
-                put(self._state_records, t, x, p.y, server.command, p.on_ground)
+                put(self._truth_record, t, x, p.y, p.on_ground)
+                put(self._motors_record, t, x, p.y, server.command)
             if pose:
-                put(self._pose_records, t, x, p.y, server.wind_ned)
+                put(self._pose_records, t, x)
+                put(self._battery_wind_records, t, x, p.y, server.wind_ned)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
         log, t = self.sink.log, self.server.time_us
@@ -191,17 +193,25 @@ class PlantRecorder:
             self.w_gps(t, [t, g.time_usec, g.lat_deg, g.lon_deg, g.alt_m, *g.vel_ned, g.fix_type, g.satellites,
                            g.eph_m, g.epv_m])
 
-    def _state_records(self, t: int, x, y, command, on_ground: bool) -> None:
+    # one item per record or two: an answer that arrives during one waits for little
+    def _truth_record(self, t: int, x, y, on_ground: bool) -> None:
         xs, ys = x.tolist(), y.tolist()
-        pos_s, vel_s, quat_s, rate_s, speed_s = self._x_slices
+        pos_s, vel_s, quat_s, rate_s, _ = self._x_slices
         self.w_truth(t, [t, *xs[pos_s], *xs[vel_s], *xs[quat_s], *xs[rate_s], *ys[3:6], *ys[0:3], on_ground])
-        v_s, i_s, thrust_s, torque_s = self._y_slices
-        self.w_motors(t, [t, *command.tolist(), *ys[v_s], *ys[i_s], *xs[speed_s], *ys[thrust_s], *ys[torque_s]])
 
-    def _pose_records(self, t: int, x, y, wind) -> None:
+    def _motors_record(self, t: int, x, y, command) -> None:
         xs, ys = x.tolist(), y.tolist()
+        v_s, i_s, thrust_s, torque_s = self._y_slices
+        self.w_motors(t, [t, *command.tolist(), *ys[v_s], *ys[i_s], *xs[self._x_slices[4]], *ys[thrust_s],
+                          *ys[torque_s]])
+
+    def _pose_records(self, t: int, x) -> None:
+        xs = x.tolist()
         self._pose(t, xs[self._x_slices[0]], xs[self._x_slices[2]])
-        self.w_battery(t, [t, ys[6], ys[7], ys[8], xs[self._charge] / 3600.0])
+
+    def _battery_wind_records(self, t: int, x, y, wind) -> None:
+        ys = y.tolist()
+        self.w_battery(t, [t, ys[6], ys[7], ys[8], float(x[self._charge]) / 3600.0])
         self.w_wind(t, [t, *wind.tolist()])
 
     def _pose(self, t: int, position, q) -> None:

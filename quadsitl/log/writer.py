@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 
 from quadsitl import __version__, mavlink_fast
@@ -182,10 +183,10 @@ class FlightLog:
         getattr(self.writer, "flush_soon", self.writer.flush)()
         self._flush_at = time.monotonic() + FLUSH_S
 
-    def idle(self) -> bool:
-        """One piece of closing the last full chunk (LeanWriter.work); False if there is none."""
-        work = getattr(self.writer, "work", None)
-        return bool(work is not None and work())
+    def idle_step(self) -> Callable[[], bool]:
+        """The deferred work of this log, as an idle hook: one piece of closing the last full chunk (LeanWriter.work)
+        per call; False when there is none (always, with the reference writer, which closes chunks at once)."""
+        return getattr(self.writer, "work", None) or (lambda: False)
 
     def close(self) -> None:
         """Finish the file: the last chunk, the summary and the index."""
