@@ -88,7 +88,9 @@ def test_low_battery_return(sim):
     sim.wait_altitude(10.0, tolerance=0.5, timeout=30)
     sim.goto(20.0, 0.0, 10.0)
     sim.wait_failsafe("battery_low", timeout=40)
-    assert sim.sim_time >= 25.0
+    # not before the fault: the announcement's time on the autopilot's clock (its telemetry, at 20 Hz, before it)
+    announced = next(e.t for e in sim.events if e.kind == "failsafe" and e.value == "battery_low")
+    assert announced >= 25.0 - 0.06 and sim.sim_time >= 25.0
     sim.wait_mode(Mode.RTL, timeout=5)
     sim.wait_landed(timeout=120)
     assert sim.horizontal_distance(0.0, 0.0) < 1.5

@@ -275,18 +275,10 @@ class Simulation:
         if self.gcs_heartbeat and self.mav is not None and time.monotonic() >= self._heartbeat_due:
             self._heartbeat_due = time.monotonic() + GCS_HEARTBEAT_PERIOD_S
             self.mav.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
-        for msgid, values in _truth_messages(self._truth_link.sock):
-            if msgid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-                ms = values[0]
-                if self.truth:
-                    step = ms - round(self.truth[-1].t * 1000)
-                    self.truth_gaps += max(0, step // TRUTH_PERIOD_MS - 1)
-                t = ms / 1000.0
-                self.sim_time = max(self.sim_time, t)
-                self.truth.append(TruthSample(t, *values[1:]))
-            else:
-                self.attitude_truth.append((values[0] / 1e6, values[1:5]))
         while True:
+            # the truth first, again before each ground message: behind a backlog of telemetry, sim_time would
+            # otherwise be the time the backlog started, not the time each message came in
+            self._take_truth()
             msg = self.mav.recv_match(blocking=False)
             if msg is None:
                 break
@@ -321,6 +313,19 @@ class Simulation:
             elif kind == "BATTERY_STATUS" and msg.battery_remaining >= 0:
                 self._event("battery", msg.battery_remaining / 100.0)
             self._on_message(msg)
+
+    def _take_truth(self) -> None:
+        for msgid, values in _truth_messages(self._truth_link.sock):
+            if msgid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                ms = values[0]
+                if self.truth:
+                    step = ms - round(self.truth[-1].t * 1000)
+                    self.truth_gaps += max(0, step // TRUTH_PERIOD_MS - 1)
+                t = ms / 1000.0
+                self.sim_time = max(self.sim_time, t)
+                self.truth.append(TruthSample(t, *values[1:]))
+            else:
+                self.attitude_truth.append((values[0] / 1e6, values[1:5]))
 
     def _event(self, kind: str, value) -> None:
         self.events.append(Event(self.link_time, kind, value))
