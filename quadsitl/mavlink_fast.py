@@ -3,8 +3,8 @@
 pymavlink is the reference: `pack` gives the bytes pymavlink's `msg.pack(mav)` gives (and leaves the message's header,
 payload, buffer and CRC as pymavlink would), and `decode` gives the message pymavlink's parser gives. They only skip
 pymavlink's general machinery (a byte-stream parser, header objects built twice, per-message bookkeeping), which costs
-~10 µs per message against ~2 µs here. Only the `HOT` messages, sent and received once per HIL frame or so, take
-this path; anything unusual (signed frames, a datagram that is not exactly one frame, a bad CRC, a parser holding a
+~10 µs per message against ~2 µs here. Only the `HOT` messages, sent and received once per HIL frame or so, and the
+most frequent `TELEMETRY` take this path; anything unusual (signed frames, a datagram that is not exactly one frame, a bad CRC, a parser holding a
 partial frame) goes to pymavlink, so errors are reported exactly as before. tests/test_mavlink_fast.py holds both to
 the same bytes and the same decoded messages.
 """
@@ -18,6 +18,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 HOT = (mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_hil_actuator_controls_message,
        mavlink.MAVLink_hil_gps_message, mavlink.MAVLink_hil_state_quaternion_message)
+# the telemetry streams a ground link carries at 10 Hz and more, twice (GCS and API): packed the same way
+TELEMETRY = (mavlink.MAVLink_attitude_message, mavlink.MAVLink_attitude_quaternion_message,
+             mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_global_position_int_message)
 HEADER = struct.Struct("<BBBBBBBHB")  # magic, length, incompat, compat, seq, system, component, msgid low, high
 MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC (unsigned frames)
@@ -128,7 +131,7 @@ class MessageCodec:
         return msg
 
 
-CODECS = {cls: MessageCodec(cls) for cls in HOT}
+CODECS = {cls: MessageCodec(cls) for cls in HOT + TELEMETRY}
 BY_ID = {codec.id: codec for codec in CODECS.values()}
 
 
@@ -150,7 +153,8 @@ def renumber(frame: bytes, seq: int, crc_extra: int) -> bytes | None:
 
 
 def decode(data: bytes):
-    """The HOT message a datagram holds, if it is exactly one plain frame of one; None: ask pymavlink."""
+    """The message a datagram holds, if it is exactly one plain frame of a type here (HOT, TELEMETRY); None: ask
+    pymavlink."""
     if len(data) < FRAME_OVERHEAD or data[0] != MAGIC_V2 or data[2] or len(data) != FRAME_OVERHEAD + data[1]:
         return None
     codec = BY_ID.get(data[7] | data[8] << 8 | data[9] << 16)

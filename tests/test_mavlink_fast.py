@@ -38,7 +38,7 @@ def _random_args(cls, rng: random.Random, zero_share: float) -> list:
 
 def _cases():
     rng = random.Random(5)
-    for cls in mavlink_fast.HOT:
+    for cls in mavlink_fast.CODECS:
         for k in range(15):
             # plain, many zeros (trailing-zero truncation, all-zero payloads), then the extensions left at zero
             share = (0.0, 0.5, 1.0)[k % 3]

@@ -136,8 +136,8 @@ class FlightLog:
     def mavlink(self, t_us: int, link: str, direction: str, raw: bytes, msg) -> None:
         """Record one MAVLink message: raw frame plus every decoded field, on /mavlink/LINK/DIR/NAME.
 
-        The 250 Hz messages (mavlink_fast.HOT) in MAVLink 2 frames are encoded from the frame's own bytes, so msg may
-        be None for them (UdpLink.send_values builds none); anything else from the pymavlink message."""
+        The fast path's messages (mavlink_fast.CODECS) in MAVLink 2 frames are encoded from the frame's own bytes, so
+        msg may be None for them (UdpLink.send_values builds none); anything else from the pymavlink message."""
         codec = mavlink_fast.BY_ID.get(raw[7] | raw[8] << 8 | raw[9] << 16) if raw[0] == mavlink_fast.MAGIC_V2 else None
         cls = codec.cls if codec is not None else type(msg)
         key = (link, direction, cls.id)
