@@ -3,8 +3,8 @@
 Both processes run at 250 Hz in lockstep, so the work here is kept off the critical path:
 
 - at the frame, a recorder only takes a snapshot: the plant keeps references to the frame's state (copies the
-  physics does not touch again), the autopilot packs its records (`FlatEncoder`, ~2 µs each) and the link taps queue
-  the MAVLink messages as they pass;
+  physics does not touch again), the autopilot references to its estimate and setpoints (fresh objects each frame)
+  and the link taps queue the MAVLink messages as they pass;
 - the rest (MAVLink records, the plant's records, writing to the file) is done one item at a time by `idle()`, which
   the process calls while it waits for its peer (`UdpLink.wait(idle=...)`): the work fills the time the other process
   computes instead of adding to it. The queue is bounded (MAX_QUEUE): a process with no time to spare records in line,
@@ -22,7 +22,6 @@ import math
 import os
 import sys
 from collections import deque
-from functools import partial
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -72,16 +71,11 @@ class Sink:
         """A process's deferred work for this sink, in order: closing the log's last full chunk, then the queue."""
         return ([self.log.idle_step()] if self.log is not None else []) + [work.idle]
 
-    def record(self, topic: str, encoder: FlatEncoder, later: "WorkQueue | None" = None
-               ) -> Callable[[int, list], None]:
-        """emit(t_us, values): one flat-encoded record (see FlatEncoder) to the log, and decoded to the view.
-
-        With `later`, the record is packed at once (its values are this instant's) and written from that queue."""
+    def record(self, topic: str, encoder: FlatEncoder) -> Callable[[int, list], None]:
+        """emit(t_us, values): one flat-encoded record (see FlatEncoder) to the log, and decoded to the view."""
         ch = self.log.channel(topic, f"quadsitl.{encoder.schema}") if self.log else None
         view, decode, encode = self.view, encoder.message_class.FromString, encoder.encode
         write = ch.write_bytes if ch else None
-        if write and later:
-            write = partial(later.put, write)
         if not view:  # the log alone: the hot path
             def emit(t_us, values):
                 write(t_us, encode(values))
@@ -245,11 +239,11 @@ class AutopilotRecorder:
                                "velocity_sp", "acceleration_sp", "rates_sp", "torque"), 3)
         self.pid_names = list(autopilot.controller.pid_terms())
         self.work = WorkQueue()
-        ch, work = sink.channel, self.work
-        self.w_est = sink.record("/autopilot/estimate", FlatEncoder("Estimate", {**three, "q": 4}), work)
+        ch = sink.channel
+        self.w_est = sink.record("/autopilot/estimate", FlatEncoder("Estimate", {**three, "q": 4}))
         self.w_ctl = sink.record("/autopilot/control", FlatEncoder("ControlStatus", {
-            **three, "q_sp": 4, "rotor_thrust": n, "motors": n}), work)
-        self.w_pid = sink.record("/autopilot/pid", FlatEncoder("PidTerms", nested={"terms": self.pid_names}), work)
+            **three, "q_sp": 4, "rotor_thrust": n, "motors": n}))
+        self.w_pid = sink.record("/autopilot/pid", FlatEncoder("PidTerms", nested={"terms": self.pid_names}))
         self.w_status, self.w_mission = ch("/autopilot/status", "quadsitl.Status"), ch("/autopilot/mission",
                                                                                       "quadsitl.Mission")
         self.w_event, self.w_log = ch("/autopilot/events", "quadsitl.Event"), ch("/autopilot/log", Log)
@@ -304,18 +298,31 @@ class AutopilotRecorder:
             self._mission(t, mission)
 
     def _state(self, autopilot, t: int) -> None:
-        """Estimate, cascade setpoints and mixer output, PID terms: packed now, written later."""
-        e = autopilot.estimator.estimate
-        self.w_est(t, [t, *e.position, *e.velocity, *e.acceleration, *e.q, *e.rates, *e.specific_force, e.imu_ok,
+        """Estimate, cascade setpoints and mixer output, PID terms: this frame's values now, as references (the
+        estimator and the controller give every field a fresh object each frame, never change one in place), packed
+        and written later; the PID terms are read off the controller's state now."""
+        e, st = autopilot.estimator.estimate, autopilot.controller.status
+        self.work.put(self._state_records, t,
+                      (e.position, e.velocity, e.acceleration, e.q, e.rates, e.specific_force, e.imu_ok,
                        e.attitude_ok, e.baro_ok, e.mag_ok, e.gps_ok, e.position_ok, e.gps_fix, e.gps_satellites,
-                       e.baro_alt_m])
-        st, n = autopilot.controller.status, len(self.no_rotor_values)
-        rotor_thrust = st.rotor_thrust if len(st.rotor_thrust) == n else self.no_rotor_values
-        motors = st.motors if len(st.motors) == n else self.no_rotor_values
-        self.w_ctl(t, [t, *st.position_sp, *st.velocity_sp, *st.acceleration_sp, *st.q_sp, *st.rates_sp, *st.torque,
-                       st.collective, st.hover_thrust, *rotor_thrust, *motors])
+                       e.baro_alt_m),
+                      (st.position_sp, st.velocity_sp, st.acceleration_sp, st.q_sp, st.rates_sp, st.torque,
+                       st.collective, st.hover_thrust, st.rotor_thrust, st.motors),
+                      autopilot.controller.pid_terms())
+
+    def _state_records(self, t: int, est: tuple, control: tuple, pid_terms: dict) -> None:
+        position, velocity, acceleration, q, rates, force, *scalars = est
+        self.w_est(t, [t, *position, *velocity, *acceleration, *q, *rates, *force, *scalars])
+        *vectors, collective, hover, rotor_thrust, motors = control
+        n = len(self.no_rotor_values)
+        rotor_thrust = rotor_thrust if len(rotor_thrust) == n else self.no_rotor_values
+        motors = motors if len(motors) == n else self.no_rotor_values
+        flat = [t]
+        for vector in vectors:
+            flat += vector
+        self.w_ctl(t, flat + [collective, hover, *rotor_thrust, *motors])
         pid = [t]
-        for terms in autopilot.controller.pid_terms().values():  # in self.pid_names' order: the controller's own
+        for terms in pid_terms.values():  # in self.pid_names' order: the controller's own
             pid += terms
         self.w_pid(t, pid)
 
