@@ -178,6 +178,12 @@ def test_autopilot_channels(autopilot_log, plant_log):
     parser = mavlink.MAVLink(None)
     msg = parser.decode(bytearray(gpi[-1][1].raw_frame))
     assert (msg.lat, msg.relative_alt) == (gpi[-1][1].lat, gpi[-1][1].relative_alt)
+    # the control records hold the frame's own values: the motor commands that frame sent the plant (float32)
+    sent = {m.time_usec: m.controls[:4] for _, m in plant_topics["/mavlink/hil/in/HIL_ACTUATOR_CONTROLS"]}
+    same = [(list(m.motors), sent[t]) for t, m in topics["/autopilot/control"] if t in sent and m.motors[0] > 0]
+    assert len(same) > 500  # the ~20 s flown, at 50 Hz
+    for logged, commanded in same:
+        assert logged == pytest.approx(list(commanded), abs=1e-6)
     for link in ("gcs", "api"):  # one message sent on both links: each record has its own link's frame and number
         for _, m in topics[f"/mavlink/{link}/out/ATTITUDE"][::25]:
             assert m.packet_seq == m.raw_frame[4] and m.src_system == m.raw_frame[5]
