@@ -6,7 +6,8 @@ the open chunk's bytearray (≈0.6 µs). Every other record (header, schemas, ch
 is built and serialized by the `mcap` package's own record classes, so the format comes from one place.
 
 Layout: header; metadata, schemas and channels as they are registered, outside chunks (written at once, so a
-file cut short still has them); zstd chunks, each followed by its message indexes; at finish() the data end, a summary
+file cut short still has them); zstd chunks, each followed by its message indexes (a full chunk is closed by work(),
+a piece at a time, while new messages go into the next); at finish() the data end, a summary
 (schemas, channels, statistics, chunk indexes, metadata indexes), the summary offsets and the footer.
 tests/test_logging_format.py holds this writer and `mcap.writer.Writer` to files that read back the same.
 """
@@ -174,9 +175,13 @@ class LeanWriter:
         self.stream.flush()
 
     def flush_soon(self) -> None:
-        """flush(), with the open chunk closed by work() pieces: the file is flushed when the last one is done."""
+        """flush(), with the open chunk closed by work() pieces: the file is flushed when the last one is done (at
+        once if there is nothing to close)."""
         self._close_chunk()
-        self._flush_when_closed = True
+        if self._closing is None:
+            self.stream.flush()
+        else:
+            self._flush_when_closed = True
 
     # --- the end ----------------------------------------------------------------------------------------------
     def finish(self) -> None:
