@@ -180,13 +180,13 @@ class GroundInterface:
 
     # --- the per-frame work -------------------------------------------------------------------------------------
     def update(self, t_us: int) -> None:
+        self.send_due()  # what an earlier update found due and there was no time for: first, to keep the order
         self.poll()
         now_wall = time.monotonic()
         # heartbeat: 1 Hz of sim time, and never less than 1 Hz of wall time (GCS timeouts run on the wall clock)
         if t_us - self._heartbeat_sim >= 1_000_000 or now_wall - self._heartbeat_wall >= 1.0:
             self._heartbeat_sim, self._heartbeat_wall = t_us, now_wall
             self.send(telemetry.heartbeat(self.ap))
-        self.send_due()  # what an earlier update found due and there was no time for
         self._frame_cache.clear()
         pending = self._pending
         for gl in self.links:
