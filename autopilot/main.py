@@ -246,18 +246,20 @@ class Autopilot:
         elif c.armed:
             c.disarm(force=True, reason="simulator link was lost")
 
-    def _update_gcs(self) -> None:
-        if self._gcs_due_us is not None:
-            t, self._gcs_due_us = self._gcs_due_us, None
-            self.gcs.update(t)
+    def _update_gcs(self) -> bool:
+        """The ground-link update of the last frame, if it is still to do; True if it was."""
+        if self._gcs_due_us is None:
+            return False
+        t, self._gcs_due_us = self._gcs_due_us, None
+        self.gcs.update(t)
+        return True
 
     def _idle(self) -> bool:
         """One piece of deferred work (the frame's ground-link update first, then logging); False when none is left.
 
         The answer to the plant leaves first; what does not change it waits for the time the plant steps, so in
         lockstep it adds nothing to the frame."""
-        if self._gcs_due_us is not None:
-            self._update_gcs()
+        if self._update_gcs():
             return True
         if self.gcs is not None and self.gcs.send_next():
             return True

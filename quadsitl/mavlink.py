@@ -113,8 +113,12 @@ class UdpLink:
     def pack(self, msg) -> bytes:
         """The frame for msg, with this link's next sequence number (receivers count lost packets by it)."""
         data = mavlink_fast.pack(msg, self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self._next_seq()
         return data
+
+    def _next_seq(self) -> None:
+        """The number the next frame packed here carries: receivers count lost packets by the gaps."""
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
 
     def send(self, msg, to: Address | None = None) -> bytes | None:
         """Pack and send to `to` or the peer; returns the bytes, or None if there is nobody to send to yet."""
@@ -133,7 +137,7 @@ class UdpLink:
             else None
         if data is None:
             return self.pack(msg)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self._next_seq()
         return data
 
     def send_values(self, cls, values, to: Address | None = None) -> bytes | None:
@@ -146,7 +150,7 @@ class UdpLink:
         if self.mav.signing.sign_outgoing:
             return self.send(codec.message(values), to)
         data = codec.frame(values, self.mav)[0]
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self._next_seq()
         self.send_bytes(data, target)
         if self.tap:
             self.tap(self.name, "out", data, None)

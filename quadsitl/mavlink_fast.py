@@ -4,9 +4,9 @@ pymavlink is the reference: `pack` gives the bytes pymavlink's `msg.pack(mav)` g
 payload, buffer and CRC as pymavlink would), and `decode` gives the message pymavlink's parser gives. They only skip
 pymavlink's general machinery (a byte-stream parser, header objects built twice, per-message bookkeeping), which costs
 ~10 µs per message against ~2 µs here. Only the `HOT` messages, sent and received once per HIL frame or so, and the
-most frequent `TELEMETRY` take this path; anything unusual (signed frames, a datagram that is not exactly one frame, a bad CRC, a parser holding a
-partial frame) goes to pymavlink, so errors are reported exactly as before. tests/test_mavlink_fast.py holds both to
-the same bytes and the same decoded messages.
+most frequent `TELEMETRY` take this path; anything unusual (signed frames, a datagram that is not exactly one frame,
+a bad CRC, a parser holding a partial frame) goes to pymavlink, so errors are reported exactly as before.
+tests/test_mavlink_fast.py holds both to the same bytes and the same decoded messages.
 """
 
 from __future__ import annotations
@@ -108,8 +108,10 @@ class MessageCodec:
         payload = data[10:10 + length]
         size = self.struct.size
         if length < size:
-            payload += bytes(size - length)
-        return self.struct.unpack(payload[:size])
+            payload += bytes(size - length)  # put back the trailing zeros the sender dropped
+        elif length > size:
+            payload = payload[:size]  # a newer dialect's extensions: ignored, as pymavlink does
+        return self.struct.unpack(payload)
 
     def decode(self, data: bytes):
         """The message in one whole unsigned frame, or None if its CRC is wrong."""
@@ -117,13 +119,7 @@ class MessageCodec:
         crc = data[-2] | data[-1] << 8
         if _crc(self.crc_extra, _crc(data[1:-2], 0xFFFF)) != crc:
             return None
-        payload = data[10:10 + length]
-        size = self.struct.size
-        if length < size:
-            payload += bytes(size - length)  # put back the trailing zeros the sender dropped
-        elif length > size:
-            payload = payload[:size]  # a newer dialect's extensions: ignored, as pymavlink does
-        msg = self.message(self.struct.unpack(payload))
+        msg = self.message(self.payload_values(data))
         msg._msgbuf = bytearray(data)
         msg._payload = msg._msgbuf[6:-2]  # (sic) pymavlink's offset
         msg._crc = crc

@@ -14,12 +14,14 @@ import math
 import numba
 import numpy as np
 
-from autopilot.estimator.complementary import ALIGN_TIME_US, G, SENSOR_TIMEOUT_US, ComplementaryEstimator
+from autopilot.estimator.complementary import (ALIGN_TIME_US, G, SENSOR_TIMEOUT_US, AxisFilter,
+                                               ComplementaryEstimator)
 
-# state vector: attitude, gyro bias, ∫R·f dt, then per NED axis the AxisFilter fields in AXIS_FIELDS order
+# state vector: attitude, gyro bias, ∫R·f dt, then per NED axis the AxisFilter fields in their slot order
 S_Q, S_BIAS, S_FORCE, S_AXES = 0, 4, 7, 10
-AXIS_FIELDS = ("base", "correction", "velocity", "accel_correction", "error", "k1", "k2", "k3")
-N_STATE = S_AXES + 3 * len(AXIS_FIELDS)
+AXIS_FIELDS = AxisFilter.__slots__  # base, correction, velocity, accel_correction, error, k1, k2, k3
+AXIS_SIZE = len(AXIS_FIELDS)
+N_STATE = S_AXES + 3 * AXIS_SIZE
 # input vector
 (I_DT, I_ACC, I_GYRO, I_HAS_TILT, I_TILT, I_HAS_MAG, I_MAG, I_KP_ACC, I_KI_ACC, I_KP_MAG, I_DECLINATION,
  N_INPUTS) = (0, 1, 4, 7, 8, 11, 12, 15, 16, 17, 18, 19)
@@ -97,7 +99,7 @@ def propagate(st, inp, out):
     st[S_FORCE + 2] += ad * dt
     ad += G
     for k in range(3):
-        a = S_AXES + k * 8
+        a = S_AXES + k * AXIS_SIZE
         accel = an if k == 0 else ae if k == 1 else ad
         e = st[a + 4]
         st[a + 3] += e * st[a + 7] * dt
@@ -111,31 +113,38 @@ def propagate(st, inp, out):
         out[O_VEL + k] = st[a + 2]
 
 
-class ArrayAxis:
-    """AxisFilter's fields as a view into the compiled estimator's state (the Python code at low rates uses it)."""
+def _state_slice(start: int, size: int, as_type=None):
+    """A property over a slice of the compiled estimator's state, by the name the readable code uses."""
+    def get(self):
+        values = self._st[start:start + size].tolist()
+        return values if as_type is None else as_type(values)
+
+    def put(self, value) -> None:
+        self._st[start:start + size] = value
+    return property(get, put)
+
+
+def _axis_field(k: int):
+    """Field k of an ArrayAxis (in AXIS_FIELDS order), in the state array."""
+    def get(self) -> float:
+        return float(self._st[self._at + k])
+
+    def put(self, value: float) -> None:
+        self._st[self._at + k] = value
+    return property(get, put)
+
+
+class ArrayAxis(AxisFilter):
+    """An AxisFilter whose fields live in the compiled estimator's state (the Python code at low rates uses it)."""
+
+    __slots__ = ("_st", "_at")
 
     def __init__(self, state: np.ndarray, axis: int):
-        object.__setattr__(self, "_s", state)
-        object.__setattr__(self, "_at", S_AXES + axis * len(AXIS_FIELDS))
+        self._st, self._at = state, S_AXES + axis * AXIS_SIZE
 
-    def __getattr__(self, name: str) -> float:
-        try:
-            return float(self._s[self._at + AXIS_FIELDS.index(name)])
-        except ValueError:
-            raise AttributeError(name) from None
 
-    def __setattr__(self, name: str, value: float) -> None:
-        self._s[self._at + AXIS_FIELDS.index(name)] = value
-
-    @property
-    def position(self) -> float:
-        return self.base + self.correction
-
-    def set_time_constant(self, tau: float) -> None:
-        self.k1, self.k2, self.k3 = 3.0 / tau, 3.0 / tau**2, 1.0 / tau**3
-
-    def reset(self, position: float, velocity: float = 0.0) -> None:
-        self.base, self.correction, self.velocity, self.accel_correction, self.error = position, 0.0, velocity, 0.0, 0.0
+for _k, _name in enumerate(AXIS_FIELDS):  # over the slots of the same names
+    setattr(ArrayAxis, _name, _axis_field(_k))
 
 
 class FastComplementaryEstimator(ComplementaryEstimator):
@@ -153,29 +162,9 @@ class FastComplementaryEstimator(ComplementaryEstimator):
         propagate(self._st.copy(), self._inp.copy(), self._out.copy())  # compile (or load the cache) now
 
     # the compiled part's state, under the names the readable code uses
-    @property
-    def q(self) -> list[float]:
-        return self._st[S_Q:S_Q + 4].tolist()
-
-    @q.setter
-    def q(self, value) -> None:
-        self._st[S_Q:S_Q + 4] = value
-
-    @property
-    def bias(self) -> list[float]:
-        return self._st[S_BIAS:S_BIAS + 3].tolist()
-
-    @bias.setter
-    def bias(self, value) -> None:
-        self._st[S_BIAS:S_BIAS + 3] = value
-
-    @property
-    def force_integral(self) -> tuple[float, float, float]:
-        return tuple(self._st[S_FORCE:S_FORCE + 3].tolist())
-
-    @force_integral.setter
-    def force_integral(self, value) -> None:
-        self._st[S_FORCE:S_FORCE + 3] = value
+    q = _state_slice(S_Q, 4)
+    bias = _state_slice(S_BIAS, 3)
+    force_integral = _state_slice(S_FORCE, 3, tuple)
 
     def _propagate(self, t: int, dt: float, ax: float, ay: float, az: float, gx: float, gy: float, gz: float) -> None:
         est, tilt, mag = self.estimate, self.tilt_error, self.mag

@@ -4,9 +4,9 @@ Filling a protobuf message field by field and serializing it costs ~4 µs; the p
 such records every 250 Hz frame. `FlatEncoder` is built once per schema of the table (quadsitl.log.schema) with the
 length of each repeated field, and packs a record from a flat list of its numbers: tags are constants of the struct,
 doubles and the table's fixed-width integers are themselves, booleans one varint byte (protobuf decodes written zeros
-the same as skipped ones). A record whose repeated fields do not have the declared
-lengths (a mixer output before the first update, say) falls back to the protobuf path, so every value is logged.
-tests/test_log_flat.py holds both paths to the same decoded message.
+the same as skipped ones). Repeated fields must have the declared lengths (encode refuses others; the recorders fill a
+mixer output not there yet with NaNs). tests/test_log_flat.py holds `encode` and the protobuf fill (`reference`) to
+the same decoded message.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """A MAVLink message as a flight-log record (schema `mavlink.NAME`, schema.py): the raw frame, its header, every field.
 
 `reference_record` builds the record as the protobuf class the schema generates: the definition. `RecordEncoder` writes
-the same record's protobuf wire bytes directly, from one generated function per message class, because the protobuf
-path costs ~5 µs a message and the HIL link alone logs a few per 250 Hz frame. The bytes are a valid encoding of the
-same message (fields in number order; zeros written rather than skipped, which protobuf allows and decodes the same): tests/test_logging_format.py decodes both for every field type and finds them equal.
+the same record's protobuf wire bytes directly, from functions generated per message class, because the protobuf path
+costs ~5 µs a message and the HIL link alone logs a few per 250 Hz frame. The bytes are a valid encoding of the same
+message (fields in number order; zeros written rather than skipped, which protobuf allows and decodes the same):
+tests/test_logging_format.py decodes both for every field type and finds them equal.
 """
 
 from __future__ import annotations
@@ -13,8 +14,7 @@ import struct
 from functools import cached_property
 
 from quadsitl.log.schema import MAVLINK_HEADER, mavlink_fields
-
-MAGIC_V2 = 0xFD  # MAVLink 2's start byte; 0xFE starts a MAVLink 1 frame
+from quadsitl.mavlink_fast import MAGIC_V2  # a frame starting otherwise is MAVLink 1
 
 VARINT, FIXED64, LENGTH, FIXED32 = 0, 1, 2, 5
 FIXED = {"float": ("f", FIXED32), "double": ("d", FIXED64)}
@@ -58,10 +58,12 @@ def reference_record(pb_class, msg_class, raw: bytes, msg):
 class RecordEncoder:
     """The protobuf bytes of one pymavlink message class's records, without building protobuf messages.
 
-    Functions are generated per class: from a message object, its header part `lambda raw, h: b"".join([...])` and
-    its fields part `lambda m: ...` apart (a message sent on two links is encoded once); from a MAVLink 2 frame's bytes
-    and payload values, `lambda raw, v: ...`. The header fields always come from the frame's bytes. Each has the record's fields in number order: the raw frame and header varints, runs of fixed-width scalars in one precompiled struct each (tags as
-    constants), varints, strings and arrays through the helpers below. Written zeros decode like skipped ones."""
+    Functions are generated per class, each when first needed: the header part from a frame's bytes `lambda raw:
+    b"".join([...])` (MAVLink 2 or 1) and the fields part from a message object `lambda m: ...`, apart (a message sent
+    on two links is encoded once); or the whole record from a MAVLink 2 frame's bytes and payload values `lambda raw,
+    v: ...`. Each joins the record's fields in number order: the raw frame and header varints, runs of fixed-width
+    scalars in one precompiled struct each (tags as constants), varints, strings and arrays through the helpers below.
+    Written zeros decode like skipped ones."""
 
     def __init__(self, msg_class):
         self.msg_class = msg_class
@@ -205,4 +207,4 @@ def _varint_array(tag: bytes, values) -> bytes:
     return tag + varint(len(data)) + data
 
 
-_RAW_TAG, _SYSTEM_TAG, _COMPONENT_TAG, _SEQ_TAG = _tag(1, LENGTH), _tag(2, VARINT), _tag(3, VARINT), _tag(4, VARINT)
+_RAW_TAG = _tag(1, LENGTH)

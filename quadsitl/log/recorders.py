@@ -187,7 +187,6 @@ class PlantRecorder:
             self.w_gps(t, [t, g.time_usec, g.lat_deg, g.lon_deg, g.alt_m, *g.vel_ned, g.fix_type, g.satellites,
                            g.eph_m, g.epv_m])
 
-    # one item per record or two: an answer that arrives during one waits for little
     def _truth_record(self, t: int, x, y, on_ground: bool) -> None:
         xs, ys = x.tolist(), y.tolist()
         pos_s, vel_s, quat_s, rate_s, _ = self._x_slices

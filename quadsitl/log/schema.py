@@ -7,8 +7,9 @@ channel reference in docs/log-format.md (`python -m quadsitl.log.schema --markdo
 Conventions: the MCAP log time of every message is simulation time in ns; every message also carries `time_us`,
 simulation time in µs. Positions are local NED around home (m), body axes FRD, quaternions (w, x, y, z) rotate body
 vectors into NED; SI units unless a field's name says otherwise. Integers of our own messages are fixed-width
-(fixed64, fixed32, sfixed32), so that a per-frame record packs in one struct (quadsitl.log.flat). A list field `[n]` has one entry per rotor, in
-airframe order. MAVLink messages get a schema each, generated from pymavlink's definitions (see `mavlink_schema`).
+(fixed64, fixed32, sfixed32), so that a per-frame record packs in one struct (quadsitl.log.flat). A list field `[n]`
+has one entry per rotor, in airframe order. MAVLink messages get a schema each, generated from pymavlink's definitions
+(see `mavlink_schema`).
 """
 
 from __future__ import annotations
@@ -164,7 +165,8 @@ CHANNELS: dict[str, tuple[str, str, str]] = {
     "/autopilot/mission": ("quadsitl.Mission", "on change", "autopilot"),
     "/autopilot/events": ("quadsitl.Event", "as they happen", "autopilot"),
     "/autopilot/log": ("foxglove.Log", "as they happen", "autopilot: the events again, for Foxglove's and rerun's log views"),
-    "/mavlink/LINK/DIR/NAME": ("mavlink.NAME", "every message", "both: LINK is hil (in the plant's log), gcs, api, ...; DIR in or out"),
+    "/mavlink/LINK/DIR/NAME": ("mavlink.NAME", "every message",
+                               "both: LINK is hil (in the plant's log), gcs, api, ...; DIR in or out"),
 }
 
 

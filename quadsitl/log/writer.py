@@ -1,7 +1,8 @@
 """`FlightLog`: one MCAP file, written by one process, that survives being killed.
 
-zstd chunks of at most CHUNK_BYTES (written by `LeanWriter`, see mcap_writer.py), and every FLUSH_S of wall time the open chunk is closed and the file flushed, so
-a process killed with SIGKILL loses at most that much; `quadsitl.log.reader` recovers the rest. `close()` (normal exit,
+zstd chunks of at most CHUNK_BYTES (written by `LeanWriter`, see mcap_writer.py), and every FLUSH_S of wall time the
+open chunk is closed (in pieces, in the process's idle time: milliseconds) and the file flushed, so a process killed
+with SIGKILL loses at most that much; `quadsitl.log.reader` recovers the rest. `close()` (normal exit,
 Ctrl-C, SIGTERM) writes the summary and the index.
 
 Channels are protobuf: `channel(topic, schema)` registers one and returns a small object whose `write(t_us, message)`
@@ -179,7 +180,7 @@ class FlightLog:
         self._flush_at = time.monotonic() + FLUSH_S
 
     def flush_soon(self) -> None:
-        """flush(), the chunk's closing done in pieces by idle() (a lean writer; the reference one flushes now)."""
+        """flush(), the chunk's closing done in pieces by idle_step() (a lean writer; the reference one flushes now)."""
         getattr(self.writer, "flush_soon", self.writer.flush)()
         self._flush_at = time.monotonic() + FLUSH_S
 

@@ -86,7 +86,9 @@ def sense(t, x, y, st, c, blk, rows, out):
             i = rows[1]
             _walk(st, BM, 3, c[MAG_WALK], dt, blk, i, 12)
             s = c[MAG_SIGMA]
-            mx, my, mz = mx + st[BM] + s * blk[i, 15], my + st[BM + 1] + s * blk[i, 16], mz + st[BM + 2] + s * blk[i, 17]
+            mx = mx + st[BM] + s * blk[i, 15]
+            my = my + st[BM + 1] + s * blk[i, 16]
+            mz = mz + st[BM + 2] + s * blk[i, 17]
             rows[1] = i + 1
             if rows[1] == blk.shape[0]:
                 refill |= 2
