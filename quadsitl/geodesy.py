@@ -88,10 +88,15 @@ class LocalFrame:
         # rows: north, east, down expressed in ECEF
         self._r_ned_ecef = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
         self._origin = geodetic_to_ecef(home.lat_deg, home.lon_deg, home.alt_m)
+        self._columns = self._r_ned_ecef.T.tolist()  # ECEF x, y, z in terms of north, east, down
+        self._origin_xyz = self._origin.tolist()
 
-    def to_geodetic(self, ned: np.ndarray) -> tuple[float, float, float]:
-        """NED metres → (lat°, lon°, alt m MSL)."""
-        return ecef_to_geodetic(self._origin + self._r_ned_ecef.T @ np.asarray(ned, dtype=float))
+    def to_geodetic(self, ned) -> tuple[float, float, float]:
+        """NED metres → (lat°, lon°, alt m MSL). On Python floats: the GPS converts ten times a second, and numpy's
+        small-array calls cost more than the sums."""
+        north, east, down = map(float, ned)
+        ecef = [o + r[0] * north + r[1] * east + r[2] * down for o, r in zip(self._origin_xyz, self._columns)]
+        return ecef_to_geodetic(ecef)
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat°, lon°, alt m MSL) → NED metres (Python floats: numpy scalars would slow every consumer down)."""

@@ -1,15 +1,21 @@
 """Plant speed: µs per 1 kHz physics step and real-time factor, fast vs reference, with and without sensors.
 
-Measures the default airframe at 1 kHz: the full model as the HIL server runs it (`us_per_step`: the compiled physics,
-four steps per 250 Hz frame, and the sensor suite sampled each frame, its 250 Hz part compiled too), the compiled
-physics alone (electrics, battery, drag, ground; `us_per_step_physics`), its readable reference implementation, and a
-batch of vehicles stepped one after another in one process (physics only).
+Measures the default airframe at 1 kHz, held in a hover at 20 m: the full model as the HIL server runs it
+(`us_per_step`: four physics steps per 250 Hz frame and the sensor frame that ends them, the IMU, magnetometer and
+barometer compiled into the same call, the GPS in Python), the compiled physics alone (electrics, battery, drag,
+ground; `us_per_step_physics`), its readable reference implementation, and a batch of vehicles stepped one after
+another in one process (physics only).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
+
+import numpy as np
+
+HOVER_DUTY = 0.4598  # the duty that holds the default airframe's weight on a full pack
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -17,9 +23,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=16, help="vehicles in the batch measurement (default 16)")
 
 
-def run(args: argparse.Namespace) -> dict:
-    import numpy as np
+class AltitudeHold:
+    """Holds the benchmark vehicle at 20 m as its pack drains (a PI on height, PD-damped), called every 0.1 s of
+    simulated time: without it the fixed hover duty sinks it to the ground within 40 s, and the measurement would
+    be of a vehicle resting on the ground."""
 
+    HEIGHT_M, EVERY_STEPS = 20.0, 100
+
+    def __init__(self, plant):
+        self.plant, self.trim = plant, HOVER_DUTY
+
+    def __call__(self) -> None:
+        x = self.plant.x
+        error = float(x[2]) + self.HEIGHT_M  # m below the held height (NED: z is down)
+        self.trim += 0.0005 * error
+        self.plant.set_command(np.full(self.plant.layout.rotors, self.trim + 0.02 * float(x[5]) + 0.01 * error))
+
+
+def run(args: argparse.Namespace) -> dict:
+    from quadsitl.cli import settle_heap
     from quadsitl.errors import UserError
     from quadsitl.geodesy import DEFAULT_HOME
     from sitl.airframe import load_airframe
@@ -31,55 +53,86 @@ def run(args: argparse.Namespace) -> dict:
     if args.batch < 1:
         raise UserError(f"--batch {args.batch}: expected at least 1 vehicle")
     airframe = load_airframe("default")
-    steps = int(args.seconds * 1000)
-    hover = np.full(4, 0.4598)  # the duty that holds this airframe's weight on a full pack
+    still = np.zeros(3)
 
-    def hovering_plant(backend: str) -> Plant:
+    def hovering_plant(backend: str) -> tuple[Plant, AltitudeHold]:
         plant = Plant(airframe, backend=backend)
-        plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -20.0), rotor_speeds=np.full(4, 508.0)))
-        plant.set_command(hover)
+        plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -AltitudeHold.HEIGHT_M),
+                                              rotor_speeds=np.full(4, 508.0)))
+        plant.set_command(np.full(4, HOVER_DUTY))
         plant.step(1)  # compile / warm up
-        return plant
+        return plant, AltitudeHold(plant)
 
-    # compiled kernel, loop inside
-    plant = hovering_plant("fast")
-    t0 = time.perf_counter()
-    plant.step(steps)
-    kernel_us = (time.perf_counter() - t0) / steps * 1e6
+    def airborne(plant: Plant) -> None:
+        if plant.on_ground:
+            raise RuntimeError("bench plant: the vehicle came down; the figures would not be of a flying vehicle")
 
-    # kernel + sensors, frame by frame as the HIL server runs it (4 physics steps per 250 Hz frame)
-    plant = hovering_plant("fast")
+    def one_second(hold: AltitudeHold, run_steps) -> float:
+        """µs per step over one second of simulated time (1000 steps)."""
+        t0 = time.perf_counter()
+        for _ in range(1000 // AltitudeHold.EVERY_STEPS):
+            hold()
+            run_steps()
+        return (time.perf_counter() - t0) * 1e3
+
+    # the compiled physics alone, its loop inside
+    physics_plant, physics_hold = hovering_plant("fast")
+
+    def physics() -> None:
+        physics_plant.step(AltitudeHold.EVERY_STEPS, still)
+
+    # the full model frame by frame, as the HIL server runs it: four physics steps and the sensor frame that ends
+    # them, in one compiled call
+    plant, hold = hovering_plant("fast")
     sensors = FastSensorSuite(airframe.sensors, DEFAULT_HOME, np.random.default_rng(0))
-    frames = steps // 4
-    t0 = time.perf_counter()
-    for k in range(frames):
-        plant.step(4)
-        sensors.sample_plant(k * 4000, plant)
-    frame_us = (time.perf_counter() - t0) / (frames * 4) * 1e6
+    step_frame = sensors.frame_stepper(plant, 4)
+    clock = [0]
+    step_frame(still, clock[0])  # compile / warm up
+
+    def frames() -> None:
+        for _ in range(AltitudeHold.EVERY_STEPS // 4):
+            clock[0] += 4000
+            step_frame(still, clock[0])
+
+    # One second of each in turn, so that both see the same machine; the median of the seconds, because this
+    # machine's neighbours steal whole milliseconds now and then. A second holds all of the periodic work (GPS,
+    # noise refills), so the median leaves none of it out.
+    settle_heap()  # as the plant process does before its frame loop
+    physics_s, frame_s = [], []
+    for _ in range(max(int(args.seconds), 1)):
+        physics_s.append(one_second(physics_hold, physics))
+        frame_s.append(one_second(hold, frames))
+    airborne(physics_plant)
+    airborne(plant)
+    kernel_us, kernel_mean_us = statistics.median(physics_s), statistics.fmean(physics_s)
+    frame_us, frame_mean_us = statistics.median(frame_s), statistics.fmean(frame_s)
 
     # reference implementation, for the ratio
-    plant = hovering_plant("reference")
-    ref_steps = min(steps, 2000)
-    t0 = time.perf_counter()
-    plant.step(ref_steps)
-    reference_us = (time.perf_counter() - t0) / ref_steps * 1e6
+    plant, hold = hovering_plant("reference")
+    reference_us = statistics.median(one_second(hold, lambda: plant.step(AltitudeHold.EVERY_STEPS, still))
+                                     for _ in range(2))
 
     # a batch of vehicles in one process
     fleet = [hovering_plant("fast") for _ in range(args.batch)]
-    batch_steps = max(steps // args.batch, 1000)
+    batch_seconds = max(int(args.seconds) // args.batch, 2)
     t0 = time.perf_counter()
-    for _ in range(batch_steps // 1000):
-        for p in fleet:
-            p.step(1000)
-    batch_us = (time.perf_counter() - t0) / (args.batch * (batch_steps // 1000) * 1000) * 1e6
+    for _ in range(batch_seconds * 1000 // AltitudeHold.EVERY_STEPS):
+        for plant, hold in fleet:
+            hold()
+            plant.step(AltitudeHold.EVERY_STEPS, still)
+    batch_us = (time.perf_counter() - t0) / (args.batch * batch_seconds * 1000) * 1e6
+    for plant, _ in fleet:
+        airborne(plant)
 
     return {
         # the full model, as the HIL server runs it: physics and the sensor suite
         "us_per_step": frame_us,
         "realtime_factor": 1000.0 / frame_us,
+        "us_per_step_mean": frame_mean_us,
         # its parts: the compiled physics alone (electrics, battery, drag, ground), and its readable reference
         "us_per_step_physics": kernel_us,
         "realtime_factor_physics": 1000.0 / kernel_us,
+        "us_per_step_physics_mean": kernel_mean_us,
         "us_per_step_physics_reference": reference_us,
         "fast_vs_reference_speedup": reference_us / kernel_us,
         "batch_vehicles": args.batch,

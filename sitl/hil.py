@@ -127,7 +127,8 @@ class HilServer:
         self.lost = False
         self._warned: set[str] = set()
         self.wind_ned = np.zeros(3)
-        self.frame = None
+        self.frame = None  # the sensor frame of the current state (sampled at the end of the previous step)
+        self._step_frame = sensors.frame_stepper(plant, self.steps_per_frame)
         self.time_us = 0
         self._heartbeat_due_us = 0
         self._truth_due_us = 0
@@ -147,8 +148,8 @@ class HilServer:
     def sensor_values(f) -> tuple:
         """The HIL_SENSOR of a sensor frame, as its wire values (UdpLink.send_values): hPa, no differential
         pressure, sensor id 0."""
-        return (f.time_us, *f.accel, *f.gyro, *f.mag, f.pressure_Pa / 100.0, 0.0, f.pressure_alt_m, f.temperature_C,
-                f.fields_updated, 0)
+        r = f.readings
+        return (f.time_us, *r[0:9], r[9] / 100.0, 0.0, r[10], r[11], int(r[12]), 0)
 
     @staticmethod
     def gps_message(g):
@@ -189,13 +190,14 @@ class HilServer:
             remaining)
 
     def _send_frame(self) -> bytes:
-        """Sample the sensors at the current state and send this frame's messages; return the HIL_SENSOR bytes.
+        """Send this frame's messages (its sensor frame was sampled with the last physics step); return the
+        HIL_SENSOR bytes.
 
         HIL_GPS goes before HIL_SENSOR, the message an autopilot answers, so the fix is in by then. What follows the
         sensor frame (truth, battery, heartbeat, observers) is sent while the autopilot computes its answer; it still
         reaches the autopilot before the next frame, in the same order every time.
         """
-        self.frame = f = self.sensors.sample_plant(self.time_us, self.plant)
+        f = self.frame
         if f.gps is not None:
             self.link.send(self.gps_message(f.gps))
         data = self.link.send_values(mavlink.MAVLink_hil_sensor_message, self.sensor_values(f))
@@ -315,6 +317,8 @@ class HilServer:
         end_us = None if c.duration_s is None else int(round(c.duration_s * 1e6))
         wall0 = time.monotonic()
         pace_origin = (wall0, 0)  # (wall, sim µs) the real-time schedule counts from
+        if self.frame is None:
+            self.frame = self.sensors.sample_plant(self.time_us, self.plant)
         try:
             while end_us is None or self.time_us < end_us:
                 if self.link.remote is None:  # nobody to serve yet
@@ -325,8 +329,6 @@ class HilServer:
                             pace_origin = (time.monotonic(), self.time_us)
                             continue
                 frame_bytes = self._send_frame() if self.link.remote is not None else b""
-                if self.frame is None:
-                    self.frame = self.sensors.sample_plant(self.time_us, self.plant)
                 # the air over the coming step depends on time and height only: work it out while the autopilot does
                 self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
                 if c.lockstep and not self.lost:
@@ -342,8 +344,8 @@ class HilServer:
                 for hook in self.frame_hooks:
                     hook(self, self.frame)
                 self.plant.set_command(self._effective_command())
-                self.plant.step(self.steps_per_frame, self.wind_ned)
                 self.time_us += self.frame_us
+                self.frame = self._step_frame(self.wind_ned, self.time_us)  # the physics, and the next frame's sensors
                 stats.frames += 1
                 if not c.lockstep or self.lost:
                     speed = c.speed if not c.lockstep else 1.0

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 POS, VEL, QUAT, RATE = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 ROTOR0 = 13
+OUTPUT_ROTOR0 = 9  # the first per-rotor output
 CONTACT_SIZE = 5
 
 
@@ -38,16 +39,16 @@ class Layout:
 
     @property
     def output_size(self) -> int:
-        return 9 + 4 * self.rotors
+        return OUTPUT_ROTOR0 + 4 * self.rotors
 
     def motor_voltage(self) -> slice:
-        return slice(9, 9 + self.rotors)
+        return slice(OUTPUT_ROTOR0, OUTPUT_ROTOR0 + self.rotors)
 
     def motor_current(self) -> slice:
-        return slice(9 + self.rotors, 9 + 2 * self.rotors)
+        return slice(OUTPUT_ROTOR0 + self.rotors, OUTPUT_ROTOR0 + 2 * self.rotors)
 
     def rotor_thrust(self) -> slice:
-        return slice(9 + 2 * self.rotors, 9 + 3 * self.rotors)
+        return slice(OUTPUT_ROTOR0 + 2 * self.rotors, OUTPUT_ROTOR0 + 3 * self.rotors)
 
     def rotor_torque(self) -> slice:
-        return slice(9 + 3 * self.rotors, 9 + 4 * self.rotors)
+        return slice(OUTPUT_ROTOR0 + 3 * self.rotors, OUTPUT_ROTOR0 + 4 * self.rotors)

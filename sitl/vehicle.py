@@ -4,7 +4,7 @@
 one of two implementations that compute the same equations:
 
 - ``reference`` (this file): readable, one call into each component of sitl/ per stage, numpy.
-- ``fast`` (sitl/fast.py): the same equations flattened into one numba-compiled loop, ≈1 µs per step.
+- ``fast`` (sitl/fast.py): the same equations flattened into one numba-compiled loop, ≈0.3 µs per step.
 
 tests/test_fast_agrees.py holds them to the same trajectories.
 """
@@ -112,10 +112,17 @@ class PlantModel:
 
 
 class ReferenceStepper:
-    """The readable implementation: derivative from the components, classic RK4, then the step's constraints."""
+    """The readable implementation: derivative from the components, classic RK4, then the step's constraints.
+
+    A stepper owns the state it steps: x, the rotor input u and the contact record (Plant reads and writes them in
+    place), and returns the outputs y at the new state.
+    """
 
     def __init__(self, model: PlantModel, dt: float):
         self.m, self.dt = model, dt
+        self.x = np.zeros(model.layout.state_size)
+        self.u = np.zeros(model.layout.rotors)
+        self.contact = np.zeros(CONTACT_SIZE)
         a = model.airframe
         self.mass = a.body.mass_kg
         self.prop = a.propulsion
@@ -181,10 +188,9 @@ class ReferenceStepper:
                             thrusts, shaft_torque])
         return xdot, y
 
-    def advance(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray, n_steps: int, t0: float,
-                contact: np.ndarray) -> np.ndarray:
-        """Advance x in place by n_steps of RK4 with inputs held; return the outputs at the final state."""
-        dt = self.dt
+    def advance(self, wind: np.ndarray, n_steps: int, t0: float) -> np.ndarray:
+        """Advance x in place by n_steps of RK4 with u and wind held; return the outputs at the final state."""
+        dt, x, u, contact = self.dt, self.x, self.u, self.contact
         for k in range(n_steps):
             if not self.m.electric and self.prop.time_constant_s == 0:
                 x[self.m.layout.rotor_speeds] = u
@@ -232,8 +238,8 @@ class Plant:
             self._stepper = ReferenceStepper(self.model, self.dt)
         else:
             raise ValueError(f"backend must be 'fast' or 'reference', got {backend!r}")
-        self.contact = np.zeros(CONTACT_SIZE)
-        self._rotor_input = np.zeros(airframe.rotor_count)
+        # the stepper's own arrays, changed in place from here on
+        self.x, self.contact, self._rotor_input = self._stepper.x, self._stepper.contact, self._stepper.u
         self.reset(self.model.resting_state() if environment.ground else self.model.initial_state())
 
     @property
@@ -245,30 +251,30 @@ class Plant:
         return self.model.layout
 
     def reset(self, x: np.ndarray) -> None:
-        self.x = np.array(x, dtype=float)
+        self.x[:] = x
         self.steps = 0
         self.contact[:] = 0.0
         # starting on the ground is resting there, not a touchdown
         self.contact[0] = 1.0 if self.model.environment.ground and self.model.ground_depth(self.x) > 0 else 0.0
-        self.y = self._stepper.advance(self.x, self._rotor_input, np.zeros(3), 0, 0.0, self.contact)
+        self.y = self._stepper.advance(np.zeros(3), 0, 0.0)
 
     def set_command(self, command: np.ndarray) -> None:
         """Normalised actuator commands 0..1 (per rotor, airframe order), held until the next call."""
-        self._rotor_input = self.model.rotor_setpoint(command)
+        self._rotor_input[:] = self.model.rotor_setpoint(command)
 
     def set_thrust(self, thrust_N: np.ndarray) -> None:
         """Per-rotor thrust in newtons (thrust/speed input modes)."""
-        self._rotor_input = self.model.thrust_setpoint(thrust_N)
+        self._rotor_input[:] = self.model.thrust_setpoint(thrust_N)
 
     def set_rotor_speed(self, omega_rad_s: np.ndarray) -> None:
         """Per-rotor speed in rad/s (thrust/speed input modes; seed 001 commands its motors this way)."""
         if self.model.electric:
             raise ValueError("speed commands need an airframe with input_mode 'thrust' or 'speed'")
-        self._rotor_input = np.maximum(np.asarray(omega_rad_s, dtype=float), 0.0)
+        self._rotor_input[:] = np.maximum(np.asarray(omega_rad_s, dtype=float), 0.0)
 
     def set_duty(self, duty: np.ndarray) -> None:
         """ESC duty 0..1 per rotor (electric mode)."""
-        self._rotor_input = np.clip(np.asarray(duty, dtype=float), 0.0, 1.0)
+        self._rotor_input[:] = np.clip(np.asarray(duty, dtype=float), 0.0, 1.0)
 
     def fail_rotor(self, index: int, efficiency: float) -> None:
         """From now on rotor `index` (0-based) gives `efficiency` (0..1) of its thrust and torque."""
@@ -281,10 +287,19 @@ class Plant:
         self.x[self.layout.charge] += capacity_loss * battery.capacity_Ah * 3600.0
 
     def step(self, n_steps: int = 1, wind_ned: np.ndarray | None = None) -> None:
-        """Advance n_steps physics steps with the current command and wind held."""
+        """Advance n_steps physics steps with the current command and wind held. x changes in place; y is the
+        outputs at the new state (the fast backend rewrites one array: copy it to keep it)."""
         wind = np.zeros(3) if wind_ned is None else np.asarray(wind_ned, dtype=float)
-        self.y = self._stepper.advance(self.x, self._rotor_input, wind, n_steps, self.time_s, self.contact)
+        self.y = self._stepper.advance(wind, n_steps, self.time_s)
         self.steps += n_steps
+
+    def step_and_sense(self, n_steps: int, wind_ned: np.ndarray, sensor_buffer: np.ndarray, time_us: int) -> int:
+        """step(), then the compiled sensor suite's sample of the new state at time_us into its buffer, in one
+        compiled call (the fast backend; FastSensorSuite.frame_stepper is the way in). Returns the sample's flags
+        (sitl.sensors.fast.sense)."""
+        flags = self._stepper.advance_and_sense(wind_ned, n_steps, self.steps * self.dt, sensor_buffer, time_us)
+        self.steps += n_steps
+        return flags
 
     # --- readable views of the state and outputs -------------------------------------------------------------
     @property

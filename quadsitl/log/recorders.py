@@ -156,8 +156,8 @@ class PlantRecorder:
 
     # --- hooks: snapshots only (see the module doc) --------------------------------------------------------------
     def on_frame(self, server, frame) -> None:
-        """Before the physics step: what this frame is. The physics replaces x's contents, y and the command are new
-        objects each frame, the frame too."""
+        """Before the physics step: what this frame is. The physics rewrites x and y in place (copied here); the
+        command and the sensor frame are new objects each frame."""
         p, t = server.plant, server.time_us
         state, pose = self.state_due.due(t), self.frames % POSE_EVERY == 0
         self.frames += 1
@@ -165,13 +165,13 @@ class PlantRecorder:
         put = self.work.put
         put(self._sensor_records, t, frame)
         if state or pose:
-            x = p.x.copy()
+            x, y = p.x.copy(), p.y.copy()
             if state:
-                put(self._truth_record, t, x, p.y, p.on_ground)
-                put(self._motors_record, t, x, p.y, server.command)
+                put(self._truth_record, t, x, y, p.on_ground)
+                put(self._motors_record, t, x, y, server.command)
             if pose:
                 put(self._pose_records, t, x)
-                put(self._battery_wind_records, t, x, p.y, server.wind_ned)
+                put(self._battery_wind_records, t, x, y, server.wind_ned)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
         log, t = self.sink.log, self.server.time_us
@@ -180,8 +180,8 @@ class PlantRecorder:
 
     # --- encoding -----------------------------------------------------------------------------------------------
     def _sensor_records(self, t: int, frame) -> None:
-        self.w_sensors(t, [t, *frame.accel, *frame.gyro, *frame.mag, frame.pressure_Pa, frame.pressure_alt_m,
-                           frame.temperature_C, frame.fields_updated])
+        readings = frame.readings
+        self.w_sensors(t, [t, *readings[0:12], int(readings[12])])
         if frame.gps is not None:
             g = frame.gps
             self.w_gps(t, [t, g.time_usec, g.lat_deg, g.lon_deg, g.alt_m, *g.vel_ned, g.fix_type, g.satellites,

@@ -47,27 +47,28 @@ class GpsSample:
 class Gps:
     def __init__(self, config: GpsConfig, rng: np.random.Generator | None, frame: LocalFrame):
         self.c, self.frame = config, frame
-        sigma = np.array([config.horizontal_wander_m, config.horizontal_wander_m, config.vertical_wander_m])
+        sigma = [config.horizontal_wander_m, config.horizontal_wander_m, config.vertical_wander_m]
         self.sigma_wander = sigma
-        self.wander = rng.normal(0.0, sigma) if rng is not None else np.zeros(3)
+        self.wander = rng.normal(0.0, sigma).tolist() if rng is not None else [0.0, 0.0, 0.0]
         self.noise = normal_blocks(rng, 9)  # per sample: wander, position white, velocity white (3 each)
         self.pending: deque[tuple[int, GpsSample]] = deque()
         self.lost = False  # a fault can take the fix away
 
     def sample(self, time_us: int, position_ned: np.ndarray, velocity_ned: np.ndarray, dt: float) -> None:
-        """Measure now; the sample becomes available after the latency."""
+        """Measure now; the sample becomes available after the latency. (On Python floats, per axis: numpy's
+        per-call costs on three-element arrays made this 23 µs.)"""
         c = self.c
-        noise_p = noise_v = 0.0
+        position, velocity = position_ned.tolist(), velocity_ned.tolist()
         if self.noise is not None:
-            n = np.array(self.noise.next())
+            n = self.noise.next()
             a = math.exp(-dt / c.wander_time_s)
-            self.wander = a * self.wander + self.sigma_wander * math.sqrt(1 - a * a) * n[0:3]
-            noise_p = self.wander + c.position_noise_m * n[3:6]
-            noise_v = c.velocity_noise_m_s * n[6:9]
-        lat, lon, alt = self.frame.to_geodetic(position_ned + noise_p)
-        vel = velocity_ned + noise_v
+            spread = math.sqrt(1 - a * a)
+            self.wander = [a * w + sigma * spread * e for w, sigma, e in zip(self.wander, self.sigma_wander, n[0:3])]
+            position = [v + (w + c.position_noise_m * e) for v, w, e in zip(position, self.wander, n[3:6])]
+            velocity = [v + c.velocity_noise_m_s * e for v, e in zip(velocity, n[6:9])]
+        lat, lon, alt = self.frame.to_geodetic(position)
         fix, sats = (0, 0) if self.lost else (3, int(c.satellites))
-        sample = GpsSample(time_us, lat, lon, alt, tuple(float(v) for v in vel), fix, sats, c.eph_m, c.epv_m)
+        sample = GpsSample(time_us, lat, lon, alt, tuple(velocity), fix, sats, c.eph_m, c.epv_m)
         self.pending.append((time_us + int(round(c.latency_s * 1e6)), sample))
 
     def ready(self, time_us: int) -> GpsSample | None:

@@ -30,19 +30,50 @@ class Truth:
     specific_force: np.ndarray
 
 
-@dataclass
 class SensorFrame:
-    """One HIL_SENSOR's worth of readings (SI except where MAVLink's units are named), plus a GPS sample if one is due."""
+    """One HIL_SENSOR's worth of readings (SI except where MAVLink's units are named), plus a GPS sample if one is due.
 
-    time_us: int
-    accel: tuple[float, float, float]  # m/s², FRD
-    gyro: tuple[float, float, float]  # rad/s, FRD
-    mag: tuple[float, float, float]  # gauss, FRD
-    pressure_Pa: float
-    pressure_alt_m: float
-    temperature_C: float
-    fields_updated: int
-    gps: GpsSample | None
+    The readings are one list, in HIL_SENSOR's order: accel (m/s², FRD), gyro (rad/s, FRD), mag (gauss, FRD), three
+    each, then static pressure (Pa), pressure altitude (m), temperature (°C) and fields_updated: the list the
+    compiled suite's kernel writes. A frame is made 250 times a second on the plant's critical path and mostly read
+    later (the log encodes it in idle time), so the named fields are views made on reading.
+    """
+
+    __slots__ = ("time_us", "readings", "gps")
+
+    def __init__(self, time_us: int, readings: list[float], gps: GpsSample | None):
+        self.time_us, self.readings, self.gps = time_us, readings, gps
+
+    @property
+    def accel(self) -> tuple[float, float, float]:
+        return tuple(self.readings[0:3])
+
+    @property
+    def gyro(self) -> tuple[float, float, float]:
+        return tuple(self.readings[3:6])
+
+    @property
+    def mag(self) -> tuple[float, float, float]:
+        return tuple(self.readings[6:9])
+
+    @property
+    def pressure_Pa(self) -> float:
+        return self.readings[9]
+
+    @property
+    def pressure_alt_m(self) -> float:
+        return self.readings[10]
+
+    @property
+    def temperature_C(self) -> float:
+        return self.readings[11]
+
+    @property
+    def fields_updated(self) -> int:
+        return int(self.readings[12])
+
+    def __repr__(self) -> str:
+        return f"SensorFrame(time_us={self.time_us}, readings={self.readings}, gps={self.gps})"
 
 
 NOT_NOISE = {"rate_Hz", "latency_s", "wander_time_s", "satellites", "eph_m", "epv_m"}
@@ -93,6 +124,17 @@ class SensorSuite:
         return self.sample(Truth(time_us, plant.position_ned, plant.velocity_ned, plant.attitude, plant.body_rates,
                                  plant.specific_force_body))
 
+    def frame_stepper(self, plant, n_steps: int):
+        """A function (wind_ned, time_us) → SensorFrame: n_steps of the plant's physics with wind_ned held, then the
+        sensor frame of the new state at time_us. The HIL server calls it once a frame; FastSensorSuite's does both
+        in one compiled call."""
+
+        def step_frame(wind_ned, time_us: int) -> SensorFrame:
+            plant.step(n_steps, wind_ned)
+            return self.sample_plant(time_us, plant)
+
+        return step_frame
+
     def sample(self, truth: Truth) -> SensorFrame:
         t = truth.time_us
         # the readings are Python floats: numpy's per-element costs are what a 250 Hz loop cannot afford
@@ -106,5 +148,4 @@ class SensorSuite:
             fields |= BARO_BITS
         if self._gps_due.due(t):
             self.gps.sample(t, truth.position_ned, truth.velocity_ned, self._dt("gps", t))
-        pressure, pressure_alt, temperature = self._baro
-        return SensorFrame(t, accel, gyro, self._mag, pressure, pressure_alt, temperature, fields, self.gps.ready(t))
+        return SensorFrame(t, [*accel, *gyro, *self._mag, *self._baro, fields], self.gps.ready(t))
