@@ -29,7 +29,11 @@ from mcap.writer import MCAP0_MAGIC
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 _MESSAGE_OPCODE = int(Opcode.MESSAGE)
-CLOSE_PIECE = 8 * 1024  # uncompressed bytes compressed per step of closing a chunk (~30 µs; files ~3 % bigger)
+CLOSE_PIECE = 8 * 1024  # uncompressed bytes compressed per step of closing a chunk (~15 µs; files ~3 % bigger)
+# zstd's fast level -1: 8 KiB of our records in ~15 µs against ~35 µs at the default 3, for a 2.0 ratio against
+# 2.1 (measured on both processes' logs; lz4, streamed in pieces, took ~35 µs for 1.8). A piece is idle work that a
+# lockstep peer's message can arrive in the middle of, so its length is what it costs.
+COMPRESSION_LEVEL = -1
 
 
 def _message_index(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
@@ -40,7 +44,7 @@ def _message_index(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
 
 
 class LeanWriter:
-    def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression_level: int = 3):
+    def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression_level: int = COMPRESSION_LEVEL):
         self.stream = stream
         self.chunk_size = chunk_size
         self._zstd = zstandard.ZstdCompressor(level=compression_level)
