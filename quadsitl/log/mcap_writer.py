@@ -135,9 +135,11 @@ class LeanWriter:
             pass
 
     def _closing_steps(self, raw: bytearray, index: dict[int, list[tuple[int, int]]]):
-        """The closing job of one chunk: a generator that does a piece of it per next()."""
+        """The closing job of one chunk: a generator that does a piece of it per next(), none much over ~20 µs (a
+        lockstep peer's message arriving during one waits for its end)."""
         compressor = self._zstd.compressobj(size=len(raw))  # one zstd frame that states its size, as compress() makes
         view, crc, parts = memoryview(raw), 0, []
+        yield
         for at in range(0, len(raw), CLOSE_PIECE):
             piece = view[at:at + CLOSE_PIECE]
             crc = zlib.crc32(piece, crc)
@@ -147,16 +149,30 @@ class LeanWriter:
             yield
         parts.append(compressor.flush())
         view.release()
-        compressed = b"".join(parts)
-        yield
-        for channel_id, entries in index.items():
+        start, end = None, None
+        for channel_id, entries in index.items():  # (time, offset) pairs: the chunk's time range, a channel a piece
+            times = [t for t, _ in entries]
+            low, high = min(times), max(times)
+            start = low if start is None else min(start, low)
+            end = high if end is None else max(end, high)
             self._counts[channel_id] += len(entries)
-        start = min(min(entries)[0] for entries in index.values())  # (time, offset) pairs: the earliest time
-        end = max(max(entries)[0] for entries in index.values())
-        yield
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=crc, uncompressed_size=len(raw))
-        chunk_start, chunk_length = self._write_record(chunk)
+            yield
+        # the Chunk record as mcap.records.Chunk.write lays it out (header, then the compressed parts in pieces)
+        size = sum(map(len, parts))
+        compression = b"zstd"
+        fields = struct.pack(f"<QQQII{len(compression)}sQ", start, end, len(raw), crc, len(compression), compression,
+                             size)
+        chunk_start = self._offset
+        self.stream.write(struct.pack("<BQ", Opcode.CHUNK, len(fields) + size) + fields)
+        written = 0
+        for part in parts:
+            self.stream.write(part)
+            written += len(part)
+            if written >= CLOSE_PIECE * 4:
+                written = 0
+                yield
+        chunk_length = 9 + len(fields) + size
+        self._offset += chunk_length
         offsets, index_start = {}, self._offset
         for channel_id, entries in index.items():
             yield
@@ -167,7 +183,7 @@ class LeanWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
             chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=self._offset - index_start,
-            compression="zstd", compressed_size=len(compressed), uncompressed_size=len(raw)))
+            compression="zstd", compressed_size=size, uncompressed_size=len(raw)))
         self._first = start if self._first is None else min(self._first, start)
         self._last = end if self._last is None else max(self._last, end)
         self._chunks += 1
