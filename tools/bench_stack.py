@@ -1,9 +1,13 @@
 """The two processes together: lockstep throughput and CPU per sim second, logging overhead, and 1× pacing.
 
 Runs the default vehicle (HIL 250 Hz, physics 1 kHz, sensor noise on) flying a script (takeoff, a goto, hold) in
-lockstep for 60 s of sim time, without and with logging (three times each, in turn; the best of each counts), then
-for 60 s at 1× (`--quick`: 20 s and 10 s). Figures come from the processes' own statistics (`--stats`), counted from
-the first answered frame, so start-up does not count.
+lockstep for 60 s of sim time, without and with logging (five times each, in turn), then for 60 s at 1× (`--quick`:
+20 s and 10 s). Figures come from the processes' own statistics (`--stats`), counted from the first answered frame,
+so start-up does not count.
+
+The throughputs are the best run of each. The cost of logging is the median over the pairs of runs taken one after
+the other (without, then with): a shared machine's speed drifts by ±20 % over minutes, and a pair sees about the
+same machine; the cost between the two best runs is printed too.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import tempfile
 import time
 
@@ -18,8 +23,8 @@ import time
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="20 s lockstep runs and a 10 s 1× run")
     p.add_argument("--seconds", type=float, default=None, help="sim seconds of each lockstep run (default 60)")
-    p.add_argument("--repeats", type=int, default=3, help="lockstep runs without and with logging, taken in turn; "
-                                                          "the best of each counts (default 3)")
+    p.add_argument("--repeats", type=int, default=5, help="lockstep runs without and with logging, taken in turn "
+                                                          "(default 5)")
 
 
 SCRIPT = "arm; takeoff 10; goto 30 0 -10; goto 30 30 -15; hold 1000"
@@ -56,8 +61,8 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError(f"--repeats {args.repeats}: expected at least 1")
     realtime_seconds = 10.0 if args.quick else 60.0
     with tempfile.TemporaryDirectory(prefix="quadsitl-bench-") as work:
-        # without and with logging in turn, best of each: the machines are shared, and a neighbour's burst in one
-        # run would otherwise pass for the cost of logging
+        # without and with logging in turn: the machines are shared, and a neighbour's burst in one run would
+        # otherwise pass for the cost of logging
         bare_runs, logged_runs = [], []
         for k in range(args.repeats):
             bare_runs.append(_run(seconds, True, None, work, f"lockstep-{k}"))
@@ -69,6 +74,8 @@ def run(args: argparse.Namespace) -> dict:
         return (r["plant"]["cpu_s"] + r["autopilot"]["cpu_s"]) / max(r["plant"]["paired_sim_s"], 1e-9)
 
     rtf, rtf_logged = bare["plant"]["realtime_factor"], logged["plant"]["realtime_factor"]
+    pair_costs = [1.0 - g["plant"]["realtime_factor"] / b["plant"]["realtime_factor"]
+                  for b, g in zip(bare_runs, logged_runs) if b["plant"]["realtime_factor"] > 0]
     p = paced["plant"]
     return {
         "sim_seconds_lockstep": seconds,
@@ -77,8 +84,10 @@ def run(args: argparse.Namespace) -> dict:
         "cpu_s_per_sim_s_lockstep": cpu_per_sim_s(bare),
         "answer_wait_p50_us": bare["plant"]["answer_wait_p50_us"],
         "realtime_factor_lockstep_logging": rtf_logged,
-        "logging_throughput_cost": 1.0 - rtf_logged / rtf if rtf > 0 else 0.0,
-        # every run, to see the spread a shared machine gives (the figures above are the best of each)
+        "logging_throughput_cost": statistics.median(pair_costs) if pair_costs else 0.0,
+        "logging_throughput_cost_pairs": pair_costs,
+        "logging_throughput_cost_best_runs": 1.0 - rtf_logged / rtf if rtf > 0 else 0.0,
+        # every run, to see the spread a shared machine gives (the throughputs above are the best of each)
         "realtime_factor_lockstep_runs": [r["plant"]["realtime_factor"] for r in bare_runs],
         "realtime_factor_lockstep_logging_runs": [r["plant"]["realtime_factor"] for r in logged_runs],
         "sim_seconds_1x": realtime_seconds,
