@@ -170,7 +170,8 @@ class PlantRecorder:
                 put(self._truth_record, t, x, y, p.on_ground)
                 put(self._motors_record, t, x, y, server.command)
             if pose:
-                put(self._pose_records, t, x)
+                put(self._transform_record, t, x)
+                put(self._pose_record, t, x)
                 put(self._battery_wind_records, t, x, y, server.wind_ned)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
@@ -198,24 +199,28 @@ class PlantRecorder:
         self.w_motors(t, [t, *command.tolist(), *ys[v_s], *ys[i_s], *xs[self._x_slices[4]], *ys[thrust_s],
                           *ys[torque_s]])
 
-    def _pose_records(self, t: int, x) -> None:
+    def _transform_record(self, t: int, x) -> None:
         xs = x.tolist()
-        self._pose(t, xs[self._x_slices[0]], xs[self._x_slices[2]])
+        self._write_pose(t, self.tf, self.tf.timestamp, self.tf.translation, self.tf.rotation, self.w_tf,
+                         xs[self._x_slices[0]], xs[self._x_slices[2]])
+
+    def _pose_record(self, t: int, x) -> None:
+        xs = x.tolist()
+        pose = self.pose
+        self._write_pose(t, pose, pose.timestamp, pose.pose.position, pose.pose.orientation, self.w_pose,
+                         xs[self._x_slices[0]], xs[self._x_slices[2]])
+
+    @staticmethod
+    def _write_pose(t: int, message, stamp, translation, rotation, write, position, q) -> None:
+        stamp.seconds, stamp.nanos = divmod(t * 1000, 1_000_000_000)
+        translation.x, translation.y, translation.z = position
+        rotation.w, rotation.x, rotation.y, rotation.z = q
+        write(t, message)
 
     def _battery_wind_records(self, t: int, x, y, wind) -> None:
         ys = y.tolist()
         self.w_battery(t, [t, ys[6], ys[7], ys[8], float(x[self._charge]) / 3600.0])
         self.w_wind(t, [t, *wind.tolist()])
-
-    def _pose(self, t: int, position, q) -> None:
-        for stamp in (self.tf.timestamp, self.pose.timestamp):
-            stamp.seconds, stamp.nanos = divmod(t * 1000, 1_000_000_000)
-        for target in (self.tf.translation, self.pose.pose.position):
-            target.x, target.y, target.z = position
-        for target in (self.tf.rotation, self.pose.pose.orientation):
-            target.w, target.x, target.y, target.z = q
-        self.w_tf(t, self.tf)
-        self.w_pose(t, self.pose)
 
     def close(self) -> None:
         self.work.drain()
@@ -301,17 +306,20 @@ class AutopilotRecorder:
         estimator and the controller give every field a fresh object each frame, never change one in place), packed
         and written later; the PID terms are read off the controller's state now."""
         e, st = autopilot.estimator.estimate, autopilot.controller.status
-        self.work.put(self._state_records, t,
-                      (e.position, e.velocity, e.acceleration, e.q, e.rates, e.specific_force, e.imu_ok,
-                       e.attitude_ok, e.baro_ok, e.mag_ok, e.gps_ok, e.position_ok, e.gps_fix, e.gps_satellites,
-                       e.baro_alt_m),
-                      (st.position_sp, st.velocity_sp, st.acceleration_sp, st.q_sp, st.rates_sp, st.torque,
-                       st.collective, st.hover_thrust, st.rotor_thrust, st.motors),
-                      autopilot.controller.pid_terms())
+        # one item per record, as the plant's: a frame arriving mid-way waits for one record's encoding, not three
+        put = self.work.put
+        put(self._estimate_record, t, (e.position, e.velocity, e.acceleration, e.q, e.rates, e.specific_force,
+                                       e.imu_ok, e.attitude_ok, e.baro_ok, e.mag_ok, e.gps_ok, e.position_ok,
+                                       e.gps_fix, e.gps_satellites, e.baro_alt_m))
+        put(self._control_record, t, (st.position_sp, st.velocity_sp, st.acceleration_sp, st.q_sp, st.rates_sp,
+                                      st.torque, st.collective, st.hover_thrust, st.rotor_thrust, st.motors))
+        put(self._pid_record, t, autopilot.controller.pid_terms())
 
-    def _state_records(self, t: int, est: tuple, control: tuple, pid_terms: dict) -> None:
+    def _estimate_record(self, t: int, est: tuple) -> None:
         position, velocity, acceleration, q, rates, force, *scalars = est
         self.w_est(t, [t, *position, *velocity, *acceleration, *q, *rates, *force, *scalars])
+
+    def _control_record(self, t: int, control: tuple) -> None:
         *vectors, collective, hover, rotor_thrust, motors = control
         n = len(self.no_rotor_values)
         rotor_thrust = rotor_thrust if len(rotor_thrust) == n else self.no_rotor_values
@@ -320,6 +328,8 @@ class AutopilotRecorder:
         for vector in vectors:
             flat += vector
         self.w_ctl(t, flat + [collective, hover, *rotor_thrust, *motors])
+
+    def _pid_record(self, t: int, pid_terms: dict) -> None:
         pid = [t]
         for terms in pid_terms.values():  # in self.pid_names' order: the controller's own
             pid += terms
