@@ -94,10 +94,12 @@ def test_the_plant_sends_truth_only_to_an_autopilot_that_estimates_with_it(estim
     logs = FlightLogs(sorted(tmp_path.glob("*_plant.mcap")))
     frames = sum(1 for _ in logs.records({"/mavlink/hil/out/HIL_SENSOR"}))
     truth = sum(1 for _ in logs.records({"/mavlink/hil/out/HIL_STATE_QUATERNION"}))
+    # the flight took ~4 s of sim time (~1000 frames; how many more the log holds depends on how soon the harness
+    # stopped the processes): at least 2 s of frames
     if estimator == "truth":  # asked for with SET_MESSAGE_INTERVAL 4000 µs: every frame
-        assert frames > 1000 and abs(truth - frames) <= 2
+        assert frames > 500 and abs(truth - frames) <= 2
     else:  # asked for none: the plant's log has the truth anyway
-        assert frames > 1000 and truth <= 2
+        assert frames > 500 and truth <= 2
 
 
 def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
