@@ -13,7 +13,7 @@ import numpy as np
 
 from quadsitl.compiled import borrow
 from sitl.battery import FLAT_MARGIN
-from sitl.sensors.fast import sense, unpack_buffer
+from sitl.sensors.fast import sense, unpack_buffer  # inlined: see advance_and_sense
 from sitl.environment import FRICTION_SLIP_SPEED_M_S, LIFTOFF_CLEARANCE_M, MAX_PENETRATION_M
 from sitl.state import CONTACT_SIZE, OUTPUT_ROTOR0, ROTOR0
 
@@ -364,7 +364,10 @@ def advance_buffer(buf, wind, n_steps, t0):
 @numba.njit(cache=True, error_model="numpy")
 def advance_and_sense(buf, wind, n_steps, t0, sensor_buffer, t_us):
     """advance_buffer, then the sensor suite's sample of the new state at t_us (sitl.sensors.fast.sense): a HIL
-    frame in one call. Returns the sample's flags (noise refills, GPS due)."""
+    frame in one call. Returns the sample's flags (noise refills, GPS due).
+
+    numba's cache of this function is keyed on this file alone: after changing sitl/sensors/fast.py in a working
+    tree, delete the __pycache__ *.nbi/*.nbc files (a fresh install compiles anew)."""
     x, y = _advance_buffer(borrow(buf), borrow(wind), n_steps, t0)
     st, c, rows, out, blk = unpack_buffer(borrow(sensor_buffer))
     return sense(t_us, x, y, st, c, blk, rows, out)

@@ -22,7 +22,7 @@ from sitl.sensors.suite import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS, Senso
 
 BLOCK = 256  # noise samples drawn per refill, as NormalBlocks
 IMU_COLS, MAG_COLS, BARO_COLS = slice(0, 12), slice(12, 18), slice(18, 21)  # of the one noise block array
-N_COLS = 21
+N_COLS = BARO_COLS.stop  # the noise block's width
 N_OUT = 13  # SensorFrame.readings: accel 3, gyro 3, mag 3, pressure, pressure altitude, temperature, fields_updated
 
 # the state vector: biases, held readings, last sample times, next due times
@@ -86,16 +86,16 @@ def sense(t, x, y, st, c, blk, rows, out):
     st[LAST_IMU] = t
     if noise:
         i = int(rows[0])
-        r = blk[i * N_COLS:(i + 1) * N_COLS]
-        _walk(st, BA, 3, c[ACC_WALK], dt, r, 0)
-        _walk(st, BG, 3, c[GYRO_WALK], dt, r, 6)
+        row = blk[i * N_COLS:(i + 1) * N_COLS]
+        _walk(st, BA, 3, c[ACC_WALK], dt, row, 0)
+        _walk(st, BG, 3, c[GYRO_WALK], dt, row, 6)
         sa, sg = c[ACC_SIGMA], c[GYRO_SIGMA]
-        out[0] = fx + st[BA] + sa * r[3]
-        out[1] = fy + st[BA + 1] + sa * r[4]
-        out[2] = fz + st[BA + 2] + sa * r[5]
-        out[3] = wx + st[BG] + sg * r[9]
-        out[4] = wy + st[BG + 1] + sg * r[10]
-        out[5] = wz + st[BG + 2] + sg * r[11]
+        out[0] = fx + st[BA] + sa * row[3]
+        out[1] = fy + st[BA + 1] + sa * row[4]
+        out[2] = fz + st[BA + 2] + sa * row[5]
+        out[3] = wx + st[BG] + sg * row[9]
+        out[4] = wy + st[BG + 1] + sg * row[10]
+        out[5] = wz + st[BG + 2] + sg * row[11]
         rows[0] = i + 1
         if i + 1 == BLOCK:
             refill |= 1
@@ -112,12 +112,12 @@ def sense(t, x, y, st, c, blk, rows, out):
         mz = 2 * (qx * qz + w * qy) * vn + 2 * (qy * qz - w * qx) * ve + (1 - 2 * (qx * qx + qy * qy)) * vd
         if noise:
             i = int(rows[1])
-            r = blk[i * N_COLS:(i + 1) * N_COLS]
-            _walk(st, BM, 3, c[MAG_WALK], dt, r, 12)
+            row = blk[i * N_COLS:(i + 1) * N_COLS]
+            _walk(st, BM, 3, c[MAG_WALK], dt, row, 12)
             s = c[MAG_SIGMA]
-            mx = mx + st[BM] + s * r[15]
-            my = my + st[BM + 1] + s * r[16]
-            mz = mz + st[BM + 2] + s * r[17]
+            mx = mx + st[BM] + s * row[15]
+            my = my + st[BM + 1] + s * row[16]
+            mz = mz + st[BM + 2] + s * row[17]
             rows[1] = i + 1
             if i + 1 == BLOCK:
                 refill |= 2
@@ -132,10 +132,10 @@ def sense(t, x, y, st, c, blk, rows, out):
         temperature = temperature_k - 273.15
         if noise:
             i = int(rows[2])
-            r = blk[i * N_COLS:(i + 1) * N_COLS]
-            _walk(st, BP, 1, c[BARO_WALK], dt, r, 18)
-            pressure += st[BP] + c[P_SIGMA] * r[19]
-            temperature += c[T_SIGMA] * r[20]
+            row = blk[i * N_COLS:(i + 1) * N_COLS]
+            _walk(st, BP, 1, c[BARO_WALK], dt, row, 18)
+            pressure += st[BP] + c[P_SIGMA] * row[19]
+            temperature += c[T_SIGMA] * row[20]
             rows[2] = i + 1
             if i + 1 == BLOCK:
                 refill |= 4
