@@ -422,6 +422,3 @@ class FastStepper:
     def advance(self, wind, n_steps, t0):
         advance_buffer(self.buffer, wind, n_steps, t0)
         return self.y
-
-    def advance_and_sense(self, wind, n_steps, t0, sensor_buffer, t_us) -> int:
-        return advance_and_sense(self.buffer, wind, n_steps, t0, sensor_buffer, t_us)

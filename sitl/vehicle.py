@@ -293,13 +293,21 @@ class Plant:
         self.y = self._stepper.advance(wind, n_steps, self.time_s)
         self.steps += n_steps
 
-    def step_and_sense(self, n_steps: int, wind_ned: np.ndarray, sensor_buffer: np.ndarray, time_us: int) -> int:
-        """step(), then the compiled sensor suite's sample of the new state at time_us into its buffer, in one
-        compiled call (the fast backend; FastSensorSuite.frame_stepper is the way in). Returns the sample's flags
-        (sitl.sensors.fast.sense)."""
-        flags = self._stepper.advance_and_sense(wind_ned, n_steps, self.steps * self.dt, sensor_buffer, time_us)
-        self.steps += n_steps
-        return flags
+    def sensing_stepper(self, n_steps: int, sensor_buffer: np.ndarray):
+        """For FastSensorSuite.frame_stepper (the fast backend): a function (wind_ned, time_us) → flags that does
+        step(n_steps, wind_ned) and then the compiled sensor suite's sample of the new state at time_us into its
+        buffer, in one compiled call (sitl.fast.advance_and_sense; its flags: sitl.sensors.fast.sense). Made once,
+        called once a frame: what it needs is bound here, not looked up per call."""
+        from sitl.fast import advance_and_sense
+
+        buffer, dt = self._stepper.buffer, self.dt
+
+        def step_and_sense(wind_ned: np.ndarray, time_us: int) -> int:
+            flags = advance_and_sense(buffer, wind_ned, n_steps, self.steps * dt, sensor_buffer, time_us)
+            self.steps += n_steps
+            return flags
+
+        return step_and_sense
 
     # --- readable views of the state and outputs -------------------------------------------------------------
     @property

@@ -191,17 +191,25 @@ class FastSensorSuite(SensorSuite):
     def frame_stepper(self, plant, n_steps: int):
         if plant.backend != "fast":
             return super().frame_stepper(plant, n_steps)
-        step_and_sense, buffer, frame, x = plant.step_and_sense, self._buffer, self._frame, plant.x
+        step_and_sense = plant.sensing_stepper(n_steps, self._buffer)
+        x, out, gps, after = plant.x, self._out, self.gps, self._after_sample
 
-        def step_frame(wind_ned, time_us: int) -> SensorFrame:
-            return frame(time_us, x, step_and_sense(n_steps, wind_ned, buffer, time_us))
+        def step_frame(wind_ned, time_us: int) -> SensorFrame:  # _frame, inlined: this runs 250 times a second
+            flags = step_and_sense(wind_ned, time_us)
+            if flags:
+                after(time_us, x, flags)
+            return SensorFrame(time_us, out.tolist(), gps.ready(time_us))
 
         return step_frame
 
     def _frame(self, time_us: int, x, flags: int) -> SensorFrame:
         """The frame the kernel wrote to out, with the GPS's sample; then new noise for the columns used up."""
         if flags:
-            if flags & GPS_DUE:
-                self.gps.sample(time_us, x[0:3], x[3:6], self._dt("gps", time_us))
-            self._refill(flags)
+            self._after_sample(time_us, x, flags)
         return SensorFrame(time_us, self._out.tolist(), self.gps.ready(time_us))
+
+    def _after_sample(self, time_us: int, x, flags: int) -> None:
+        """What a sample's flags ask for: the GPS's sample, new noise for the columns used up."""
+        if flags & GPS_DUE:
+            self.gps.sample(time_us, x[0:3], x[3:6], self._dt("gps", time_us))
+        self._refill(flags)
