@@ -320,12 +320,20 @@ def unpack_constants(buf):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def state_sizes(n):
+    """For n rotors: (state size, output size, length of everything unpack_state views), as Layout's state_size and
+    output_size."""
+    size, outputs = ROTOR0 + n + 1, OUTPUT_ROTOR0 + 4 * n
+    return size, outputs, size + n + CONTACT_SIZE + outputs + 5 * size
+
+
+@numba.njit(cache=True, error_model="numpy")
 def unpack_state(buf):
     """What changes, as views into buf after its constants: (x, u, contact, y, work: the five RK4 vectors, flat).
     Called from Python too, for the arrays Plant reads and writes."""
     n, m, k = int(buf[0]), int(buf[1]), int(buf[2])
     at = 4 + N_PARAMS + 21 + 7 * n + 3 * m + 2 * k  # past the constants
-    size, outputs = ROTOR0 + n + 1, OUTPUT_ROTOR0 + 4 * n  # as Layout's state_size and output_size
+    size, outputs, _ = state_sizes(n)
     x = buf[at:at + size]
     u = buf[at + size:at + size + n]
     at += size + n
@@ -338,10 +346,10 @@ def unpack_state(buf):
 def pack_constants(dt: float, p, inertia, inertia_inv, drag, rpos, raxis, reff, contacts, socp, ocvp) -> np.ndarray:
     """The stepper's array: counts (rotors, contact points, battery curve points), dt and the constants flat, then
     zeros for unpack_state's arrays."""
-    n, size = len(rpos), ROTOR0 + len(rpos) + 1
+    n = len(rpos)
     parts = [np.array([n, len(contacts), len(socp), dt], dtype=float), p, inertia.ravel(),
              inertia_inv.ravel(), np.asarray(drag, dtype=float).ravel(), rpos.ravel(), raxis.ravel(), reff,
-             contacts.ravel(), socp, ocvp, np.zeros(size + n + CONTACT_SIZE + OUTPUT_ROTOR0 + 4 * n + 5 * size)]
+             contacts.ravel(), socp, ocvp, np.zeros(state_sizes(n)[2])]
     assert parts[4].size == 3 and len(p) == N_PARAMS and len(socp) == len(ocvp)
     return np.concatenate(parts)
 

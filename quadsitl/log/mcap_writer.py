@@ -2,8 +2,9 @@
 
 `mcap.writer.Writer.add_message` costs about 3.5 µs (a record object, a BytesIO per field); a frame of our logs has
 a dozen messages, so that alone would be a tenth of a lockstep frame. Here a message is one struct.pack appended to
-the open chunk's bytearray (≈0.6 µs). Every other record (header, schemas, channels, chunks, indexes, summary, footer)
-is built and serialized by the `mcap` package's own record classes, so the format comes from one place.
+the open chunk's bytearray (≈0.6 µs). Message indexes and the chunk record are packed here too (the chunk in pieces,
+see _closing_steps), in mcap's own layout; every other record (header, schemas, channels, chunk indexes, summary,
+footer) is built and serialized by the `mcap` package's record classes.
 
 Layout: header; metadata, schemas and channels as they are registered, outside chunks (written at once, so a
 file cut short still has them); zstd chunks, each followed by its message indexes (a full chunk is closed by work(),
@@ -22,7 +23,7 @@ from typing import IO
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 
@@ -34,6 +35,7 @@ CLOSE_PIECE = 8 * 1024  # uncompressed bytes compressed per step of closing a ch
 # 2.1 (measured on both processes' logs; lz4, streamed in pieces, took ~35 µs for 1.8). A piece is idle work that a
 # lockstep peer's message can arrive in the middle of, so its length is what it costs.
 COMPRESSION_LEVEL = -1
+COMPRESSION = "zstd"
 
 
 def _message_index(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
@@ -159,11 +161,11 @@ class LeanWriter:
             yield
         # the Chunk record as mcap.records.Chunk.write lays it out (header, then the compressed parts in pieces)
         size = sum(map(len, parts))
-        compression = b"zstd"
-        fields = struct.pack(f"<QQQII{len(compression)}sQ", start, end, len(raw), crc, len(compression), compression,
-                             size)
-        chunk_start = self._offset
-        self.stream.write(struct.pack("<BQ", Opcode.CHUNK, len(fields) + size) + fields)
+        name = COMPRESSION.encode()
+        fields = struct.pack(f"<QQQII{len(name)}sQ", start, end, len(raw), crc, len(name), name, size)
+        header = struct.pack("<BQ", Opcode.CHUNK, len(fields) + size) + fields
+        chunk_start, chunk_length = self._offset, len(header) + size
+        self.stream.write(header)
         written = 0
         for part in parts:
             self.stream.write(part)
@@ -171,7 +173,6 @@ class LeanWriter:
             if written >= CLOSE_PIECE * 4:
                 written = 0
                 yield
-        chunk_length = 9 + len(fields) + size
         self._offset += chunk_length
         offsets, index_start = {}, self._offset
         for channel_id, entries in index.items():
@@ -183,7 +184,7 @@ class LeanWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
             chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=self._offset - index_start,
-            compression="zstd", compressed_size=size, uncompressed_size=len(raw)))
+            compression=COMPRESSION, compressed_size=size, uncompressed_size=len(raw)))
         self._first = start if self._first is None else min(self._first, start)
         self._last = end if self._last is None else max(self._last, end)
         self._chunks += 1

@@ -200,22 +200,21 @@ class PlantRecorder:
                           *ys[torque_s]])
 
     def _transform_record(self, t: int, x) -> None:
-        xs = x.tolist()
-        self._write_pose(t, self.tf, self.tf.timestamp, self.tf.translation, self.tf.rotation, self.w_tf,
-                         xs[self._x_slices[0]], xs[self._x_slices[2]])
+        tf = self.tf
+        self._set_pose(t, x, tf.timestamp, tf.translation, tf.rotation)
+        self.w_tf(t, tf)
 
     def _pose_record(self, t: int, x) -> None:
-        xs = x.tolist()
         pose = self.pose
-        self._write_pose(t, pose, pose.timestamp, pose.pose.position, pose.pose.orientation, self.w_pose,
-                         xs[self._x_slices[0]], xs[self._x_slices[2]])
+        self._set_pose(t, x, pose.timestamp, pose.pose.position, pose.pose.orientation)
+        self.w_pose(t, pose)
 
-    @staticmethod
-    def _write_pose(t: int, message, stamp, translation, rotation, write, position, q) -> None:
+    def _set_pose(self, t: int, x, stamp, position, orientation) -> None:
+        """A Foxglove message's time, position and orientation fields from the state x."""
+        xs = x.tolist()
         stamp.seconds, stamp.nanos = divmod(t * 1000, 1_000_000_000)
-        translation.x, translation.y, translation.z = position
-        rotation.w, rotation.x, rotation.y, rotation.z = q
-        write(t, message)
+        position.x, position.y, position.z = xs[self._x_slices[0]]
+        orientation.w, orientation.x, orientation.y, orientation.z = xs[self._x_slices[2]]
 
     def _battery_wind_records(self, t: int, x, y, wind) -> None:
         ys = y.tolist()
