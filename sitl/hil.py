@@ -110,6 +110,7 @@ class HilServer:
         self.observers = UdpLink("truth", config.sysid, PLANT_COMPID) if config.observers else None
         self.frame_hooks: list = []  # called once per frame as hook(server, sensor frame), before the physics step
         self.idle_hooks: list = []  # deferred work (logging): hook() does one piece, True if it did any
+        self.sent_us: int | None = None  # the time of the last frame sent (see run)
         physics_rate = 1.0 / plant.dt
         ratio = physics_rate / config.hil_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
@@ -331,6 +332,7 @@ class HilServer:
                 frame_bytes = self._send_frame() if self.link.remote is not None else b""
                 # the air over the coming step depends on time and height only: work it out while the autopilot does
                 self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
+                self.sent_us = self.time_us  # this frame is out and its step's air known: idle hooks may look at it
                 if c.lockstep and not self.lost:
                     self._wait_for_answer(frame_bytes)
                     if self.lost:

@@ -2,9 +2,10 @@
 
 Both processes run at 250 Hz in lockstep, so the work here is kept off the critical path:
 
-- at the frame, a recorder only takes a snapshot: the plant keeps references to the frame's state (copies the
-  physics does not touch again), the autopilot references to its estimate and setpoints (fresh objects each frame)
-  and the link taps queue the MAVLink messages as they pass;
+- at the frame, a recorder only takes a snapshot: the plant copies the frame's state as soon as the frame is sent,
+  in the time the autopilot computes its answer (only the motors record, which needs that answer, is queued at the
+  frame itself); the autopilot keeps references to its estimate and setpoints (fresh objects each frame), after its
+  answer has left; the link taps queue the MAVLink messages as they pass;
 - the rest (MAVLink records, the plant's records, writing to the file) is done one item at a time by `idle()`, which
   the process calls while it waits for its peer (`UdpLink.wait(idle=...)`): the work fills the time the other process
   computes instead of adding to it. The queue is bounded (MAX_QUEUE): a process with no time to spare records in line,
@@ -150,29 +151,47 @@ class PlantRecorder:
             sink.log.prepare_mavlink(HIL_LINK_MESSAGES)
         self.frames = 0
         self.state_due = Schedule(log_rate)  # truth and motors (sensors: every frame)
+        self._snapshot_us: int | None = None  # the frame time of the last snapshot
+        self._state_copy = None  # (t, x, y) of it, when it logged the state
         server.frame_hooks.append(self.on_frame)
-        server.idle_hooks.extend(sink.idle_hooks(self.work))
+        server.idle_hooks.extend([self.snapshot, *sink.idle_hooks(self.work)])
         tap_link(self, server.link)
 
     # --- hooks: snapshots only (see the module doc) --------------------------------------------------------------
-    def on_frame(self, server, frame) -> None:
-        """Before the physics step: what this frame is. The physics rewrites x and y in place (copied here); the
-        command and the sensor frame are new objects each frame."""
-        p, t = server.plant, server.time_us
+    def snapshot(self) -> bool:
+        """The idle hook that comes first: the frame just sent, while the autopilot computes its answer (in lockstep
+        nothing changes the state until the answer is in, so this is what the frame hook would see, but off the
+        critical path). True if it took one; the frame hook takes it itself if no idle time came first."""
+        server = self.server
+        t = server.time_us
+        if t == self._snapshot_us or t != server.sent_us:  # taken, or the frame not out yet (paced runs)
+            return False
+        self._snapshot_us = t
+        p = server.plant
         state, pose = self.state_due.due(t), self.frames % POSE_EVERY == 0
         self.frames += 1
         # one small item per record group, so that an answer arriving mid-way waits for little
         put = self.work.put
-        put(self._sensor_records, t, frame)
+        put(self._sensor_records, t, server.frame)
+        self._state_copy = None
         if state or pose:
-            x, y = p.x.copy(), p.y.copy()
+            x, y = p.x.copy(), p.y.copy()  # the physics rewrites both in place
             if state:
                 put(self._truth_record, t, x, y, p.on_ground)
-                put(self._motors_record, t, x, y, server.command)
+                self._state_copy = (t, x, y)  # the motors record waits for the command that answers this frame
             if pose:
                 put(self._transform_record, t, x)
                 put(self._pose_record, t, x)
                 put(self._battery_wind_records, t, x, y, server.wind_ned)
+        return True
+
+    def on_frame(self, server, frame) -> None:
+        """Before the physics step, with the autopilot's answer in: the motors record, with the command."""
+        if server.time_us != self._snapshot_us:
+            self.snapshot()
+        if self._state_copy is not None:
+            t, x, y = self._state_copy
+            self.work.put(self._motors_record, t, x, y, server.command)  # a new array each answer: a reference
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
         log, t = self.sink.log, self.server.time_us
