@@ -1,13 +1,14 @@
 """The two processes together: lockstep throughput and CPU per sim second, logging overhead, and 1× pacing.
 
 Runs the default vehicle (HIL 250 Hz, physics 1 kHz, sensor noise on) flying a script (takeoff, a goto, hold) in
-lockstep for 60 s of sim time, without and with logging (five times each, in turn), then for 60 s at 1× (`--quick`:
+lockstep for 60 s of sim time, without and with logging (eight times each, in pairs), then for 60 s at 1× (`--quick`:
 20 s and 10 s). Figures come from the processes' own statistics (`--stats`), counted from the first answered frame,
 so start-up does not count.
 
 The throughputs are the best run of each. The cost of logging is the median over the pairs of runs taken one after
-the other (without, then with): a shared machine's speed drifts by ±20 % over minutes, and a pair sees about the
-same machine; the cost between the two best runs is printed too.
+the other (without then with, and with then without, in turn, so that a drift does not always favour one side): a
+shared machine's speed drifts by ±20 % over minutes, and a pair sees about the same machine; the cost between the
+two best runs is printed too.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ import time
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="20 s lockstep runs and a 10 s 1× run")
     p.add_argument("--seconds", type=float, default=None, help="sim seconds of each lockstep run (default 60)")
-    p.add_argument("--repeats", type=int, default=5, help="lockstep runs without and with logging, taken in turn "
-                                                          "(default 5)")
+    p.add_argument("--repeats", type=int, default=8, help="pairs of lockstep runs, without and with logging "
+                                                          "(default 8)")
 
 
 SCRIPT = "arm; takeoff 10; goto 30 0 -10; goto 30 30 -15; hold 1000"
@@ -65,8 +66,13 @@ def run(args: argparse.Namespace) -> dict:
         # otherwise pass for the cost of logging
         bare_runs, logged_runs = [], []
         for k in range(args.repeats):
-            bare_runs.append(_run(seconds, True, None, work, f"lockstep-{k}"))
-            logged_runs.append(_run(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}"))
+            def bare() -> None:
+                bare_runs.append(_run(seconds, True, None, work, f"lockstep-{k}"))
+
+            def logged() -> None:
+                logged_runs.append(_run(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}"))
+            for one in ((bare, logged) if k % 2 == 0 else (logged, bare)):
+                one()
         paced = _run(realtime_seconds, False, None, work, "realtime")
     bare, logged = (max(runs, key=lambda r: r["plant"]["realtime_factor"]) for runs in (bare_runs, logged_runs))
 
