@@ -66,13 +66,10 @@ def run(args: argparse.Namespace) -> dict:
         # otherwise pass for the cost of logging
         bare_runs, logged_runs = [], []
         for k in range(args.repeats):
-            def bare() -> None:
-                bare_runs.append(_run(seconds, True, None, work, f"lockstep-{k}"))
-
-            def logged() -> None:
-                logged_runs.append(_run(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}"))
-            for one in ((bare, logged) if k % 2 == 0 else (logged, bare)):
-                one()
+            pair = [(bare_runs, None, f"lockstep-{k}"),
+                    (logged_runs, os.path.join(work, f"logs-{k}"), f"lockstep-logged-{k}")]
+            for runs, log_dir, tag in pair if k % 2 == 0 else pair[::-1]:
+                runs.append(_run(seconds, True, log_dir, work, tag))
         paced = _run(realtime_seconds, False, None, work, "realtime")
     bare, logged = (max(runs, key=lambda r: r["plant"]["realtime_factor"]) for runs in (bare_runs, logged_runs))
 

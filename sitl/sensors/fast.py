@@ -186,7 +186,10 @@ class FastSensorSuite(SensorSuite):
         raise TypeError("FastSensorSuite samples the plant itself: call sample_plant(time_us, plant)")
 
     def sample_plant(self, time_us: int, plant) -> SensorFrame:
-        return self._frame(time_us, plant.x, sense_buffer(time_us, plant.x, plant.y, self._buffer))
+        flags = sense_buffer(time_us, plant.x, plant.y, self._buffer)
+        if flags:
+            self._after_sample(time_us, plant.x, flags)
+        return SensorFrame(time_us, self._out.tolist(), self.gps.ready(time_us))
 
     def frame_stepper(self, plant, n_steps: int):
         if plant.backend != "fast":
@@ -194,19 +197,13 @@ class FastSensorSuite(SensorSuite):
         step_and_sense = plant.sensing_stepper(n_steps, self._buffer)
         x, out, gps, after = plant.x, self._out, self.gps, self._after_sample
 
-        def step_frame(wind_ned, time_us: int) -> SensorFrame:  # _frame, inlined: this runs 250 times a second
+        def step_frame(wind_ned, time_us: int) -> SensorFrame:  # sample_plant's end, names bound: 250 times a second
             flags = step_and_sense(wind_ned, time_us)
             if flags:
                 after(time_us, x, flags)
             return SensorFrame(time_us, out.tolist(), gps.ready(time_us))
 
         return step_frame
-
-    def _frame(self, time_us: int, x, flags: int) -> SensorFrame:
-        """The frame the kernel wrote to out, with the GPS's sample; then new noise for the columns used up."""
-        if flags:
-            self._after_sample(time_us, x, flags)
-        return SensorFrame(time_us, self._out.tolist(), self.gps.ready(time_us))
 
     def _after_sample(self, time_us: int, x, flags: int) -> None:
         """What a sample's flags ask for: the GPS's sample, new noise for the columns used up."""
