@@ -3,8 +3,8 @@
 Both processes run at 250 Hz in lockstep, so the work here is kept off the critical path:
 
 - at the frame, a recorder only takes a snapshot: the plant copies the frame's state as soon as the frame is sent,
-  in the time the autopilot computes its answer (only the motors record, which needs that answer, is queued at the
-  frame itself); the autopilot keeps references to its estimate and setpoints (fresh objects each frame), after its
+  in the time the autopilot computes its answer (the truth and motors records, the motors one needing that answer,
+  are queued at the frame itself, from those copies); the autopilot keeps references to its estimate and setpoints (fresh objects each frame), after its
   answer has left; the link taps queue the MAVLink messages as they pass;
 - the rest (MAVLink records, the plant's records, writing to the file) is done one item at a time by `idle()`, which
   the process calls while it waits for its peer (`UdpLink.wait(idle=...)`): the work fills the time the other process
@@ -152,7 +152,7 @@ class PlantRecorder:
         self.frames = 0
         self.state_due = Schedule(log_rate)  # truth and motors (sensors: every frame)
         self._snapshot_us: int | None = None  # the frame time of the last snapshot
-        self._state_copy = None  # (t, x, y) of it, when it logged the state
+        self._state_copy = None  # (t, x, y, on ground) of it, when the state is due
         server.frame_hooks.append(self.on_frame)
         server.idle_hooks.extend([self.snapshot, *sink.idle_hooks(self.work)])
         tap_link(self, server.link)
@@ -176,9 +176,8 @@ class PlantRecorder:
         self._state_copy = None
         if state or pose:
             x, y = p.x.copy(), p.y.copy()  # the physics rewrites both in place
-            if state:
-                put(self._truth_record, t, x, y, p.on_ground)
-                self._state_copy = (t, x, y)  # the motors record waits for the command that answers this frame
+            if state:  # truth and motors wait for the answer: both for the frames that are stepped, as one pair
+                self._state_copy = (t, x, y, p.on_ground)
             if pose:
                 put(self._transform_record, t, x)
                 put(self._pose_record, t, x)
@@ -186,11 +185,13 @@ class PlantRecorder:
         return True
 
     def on_frame(self, server, frame) -> None:
-        """Before the physics step, with the autopilot's answer in: the motors record, with the command."""
+        """Before the physics step, with the autopilot's answer in: the truth and motors records (the motors one
+        with the command), from the snapshot's copies."""
         if server.time_us != self._snapshot_us:
             self.snapshot()
         if self._state_copy is not None:
-            t, x, y = self._state_copy
+            t, x, y, on_ground = self._state_copy
+            self.work.put(self._truth_record, t, x, y, on_ground)
             self.work.put(self._motors_record, t, x, y, server.command)  # a new array each answer: a reference
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
