@@ -361,12 +361,13 @@ def _window(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import settle_heap, stop_on_sigterm
+    from quadsitl.cli import settle_heap
+    from quadsitl.stopping import stop_on_signals
 
     from quadsitl.log.recorders import attach_autopilot_log
 
     autopilot = build_autopilot(args)
-    stop_on_sigterm()
+    stop_on_signals()
     close_log = attach_autopilot_log(autopilot, args)
     if not args.quiet:
         print(f"autopilot: airframe {autopilot.airframe.name}, estimator {autopilot.estimator.name}, simulator at "

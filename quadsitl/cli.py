@@ -26,16 +26,6 @@ COMMANDS = {
 }
 
 
-def stop_on_sigterm() -> None:
-    """SIGTERM stops a command as Ctrl-C does: KeyboardInterrupt, so `finally` blocks finalize logs and children."""
-    import signal
-
-    def _stop(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _stop)
-
-
 # Young-generation collections this far apart, and the older ones rarer: a 250 Hz frame allocates a few hundred
 # short-lived objects that reference counting frees anyway
 GC_THRESHOLDS = (20_000, 20, 100)

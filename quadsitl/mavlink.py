@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl import mavlink_fast
 from quadsitl.errors import UserError
+from quadsitl.stopping import STOP
 
 Address = tuple[str, int]
 # (link name, "in"|"out", raw bytes, message or None: see send_values; mavlink_fast.decode(raw) gives it)
@@ -83,11 +84,18 @@ def bind_udp(address: Address, what: str) -> socket.socket:
 
 
 def idle_step(hooks) -> bool:
-    """Do one piece of deferred work from the first of `hooks` that has any (each hook() returns True if it did)."""
-    for hook in hooks:
-        if hook():
-            return True
-    return False
+    """Do one piece of deferred work from the first of `hooks` that has any (each hook() returns True if it did).
+    A Ctrl-C or SIGTERM that comes during it stops the process at its end (quadsitl.stopping)."""
+    STOP.holding = True
+    try:
+        for hook in hooks:
+            if hook():
+                return True
+        return False
+    finally:
+        STOP.holding = False
+        if STOP.pending:
+            STOP.raise_pending()
 
 
 class UdpLink:

@@ -63,7 +63,7 @@ def _specs(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import stop_on_sigterm
+    from quadsitl.stopping import stop_on_signals
 
     from quadsitl.launch import VehicleProcesses, describe_exit
     from quadsitl.log.recorders import RERUN_ENV
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  vehicle sysid {ports.sysid}: simulator udp {HOST}:{spec.sim_port}; GCS telemetry to udp "
               f"{HOST}:{spec.gcs_port or 14550} (QGroundControl, MAVProxy); API to udp {HOST}:{spec.api_port or ports.api}"
               f" (MAVSDK: udpin://0.0.0.0:{spec.api_port or ports.api})", flush=True)
-    stop_on_sigterm()
+    stop_on_signals()
     vehicles = [VehicleProcesses(spec) for spec in specs]
     view = _run_view(args)
     try:

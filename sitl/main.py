@@ -120,12 +120,13 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import settle_heap, stop_on_sigterm
+    from quadsitl.cli import settle_heap
+    from quadsitl.stopping import stop_on_signals
 
     from quadsitl.log.recorders import attach_plant_log
 
     server = build_server(args)
-    stop_on_sigterm()
+    stop_on_signals()
     close_log = attach_plant_log(server, args)
     c = server.c
     mode = "lockstep" if c.lockstep else f"real time ×{c.speed:g}"

@@ -27,6 +27,8 @@ from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 
+from quadsitl.stopping import STOP
+
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 _MESSAGE_OPCODE = int(Opcode.MESSAGE)
@@ -133,8 +135,9 @@ class LeanWriter:
         return True
 
     def finish_closing(self) -> None:
-        while self.work():
-            pass
+        with STOP.held():  # a chunk half written would end the readable file there (quadsitl.stopping)
+            while self.work():
+                pass
 
     def _closing_steps(self, raw: bytearray, index: dict[int, list[tuple[int, int]]]):
         """The closing job of one chunk: a generator that does a piece of it per next(), none much over ~20 µs (a

@@ -32,6 +32,7 @@ from quadsitl.log.flat import FlatEncoder
 from quadsitl.log.schema import schemas
 from quadsitl.log.writer import FlightLog, log_path, run_metadata
 from quadsitl.options import AUTOPILOT_LOG_RATE_HZ, DEFAULT_LOG_RATE_HZ
+from quadsitl.stopping import STOP
 from sitl.sensors.base import Schedule  # the sensors' own: a rate in sim time that keeps its phase
 
 POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz at the 250 Hz HIL rate)
@@ -110,8 +111,9 @@ class WorkQueue:
         return True
 
     def drain(self) -> None:
-        while self.idle():
-            pass
+        with STOP.held():  # a stop waits for the queue's end (see quadsitl.stopping)
+            while self.idle():
+                pass
 
 
 def _foxglove(name: str):
