@@ -168,7 +168,7 @@ def test_mavlink_records_encode_as_protobuf_would_for_every_message_type():
 
 
 def test_mavlink_records_from_the_frame_bytes_equal_those_from_the_decoded_message():
-    """encode_wire (the 250 Hz messages, from the frame alone) gives the record of the message pymavlink decodes from
+    """encode_frame (the 250 Hz messages, from the frame alone) gives the record of the message pymavlink decodes from
     the same frame; every message type without char fields has it, signed frames and dropped zeros included."""
     import random
 
@@ -176,7 +176,6 @@ def test_mavlink_records_from_the_frame_bytes_equal_those_from_the_decoded_messa
 
     from quadsitl.log.mavlink_record import RecordEncoder, reference_record
     from quadsitl.mavlink import codec
-    from quadsitl.mavlink_fast import MessageCodec
 
     rng = random.Random(4)
     s = schemas()
@@ -187,13 +186,13 @@ def test_mavlink_records_from_the_frame_bytes_equal_those_from_the_decoded_messa
     for cls in sorted(set(mavlink.mavlink_map.values()), key=lambda c: c.id):
         if "char" in cls.fieldtypes:
             continue
-        pb_class, encoder, fast = s.mavlink_class(cls), RecordEncoder(cls), MessageCodec(cls)
+        pb_class, encoder = s.mavlink_class(cls), RecordEncoder(cls)
         for k, sender in enumerate((mav, mav, signed)):
             sender.seq = 50 + k
             raw = bytes(_random_message(cls, rng).pack(sender))
             received = codec(1, 1).parse_buffer(raw)[0]
             expected = reference_record(pb_class, cls, raw, received).SerializeToString()
-            decoded = pb_class.FromString(encoder.encode_wire(raw, fast.payload_values(raw)))
+            decoded = pb_class.FromString(encoder.encode_frame(raw))
             assert decoded.SerializeToString() == expected, cls.msgname
             checked += 1
     assert checked > 300

@@ -60,8 +60,7 @@ class RecordEncoder:
 
     Functions are generated per class, each when first needed: the header part from a frame's bytes `lambda raw:
     b"".join([...])` (MAVLink 2 or 1) and the fields part from a message object `lambda m: ...`, apart (a message sent
-    on two links is encoded once); or the whole record from a MAVLink 2 frame's bytes and payload values `lambda raw,
-    v: ...`. Each joins the record's fields in number order: the raw frame and header varints, runs of fixed-width
+    on two links is encoded once); or the whole record from a MAVLink 2 frame's bytes alone (`encode_frame`). Each joins the record's fields in number order: the raw frame and header varints, runs of fixed-width
     scalars in one precompiled struct each (tags as constants), varints, strings and arrays through the helpers below.
     Written zeros decode like skipped ones."""
 
@@ -91,19 +90,29 @@ class RecordEncoder:
         return self._compile("m", self._fields(self.msg_class, attribute))
 
     @cached_property
-    def _encode_wire(self):
-        """The whole record from a MAVLink 2 frame's own bytes and its payload's struct values (wire order)."""
+    def _encode_frame(self):
+        """The whole record from a MAVLink 2 frame's own bytes: the payload unpacked with the message's struct
+        (trailing zeros the sender dropped put back, a newer dialect's extensions ignored, as pymavlink does), then
+        every field."""
+        cls = self.msg_class
         slots, start = {}, 0
-        for name, n in zip(self.msg_class.ordered_fieldnames, self.msg_class.array_lengths):
+        for name, n in zip(cls.ordered_fieldnames, cls.array_lengths):
             slots[name] = f"v[{start}:{start + n}]" if n else f"v[{start}]"
             start += n or 1
+        size = cls.unpacker.size
+        self._env.update(_unpack=cls.unpacker.unpack, _pad=[bytes(size - n) for n in range(size + 1)])
         head = self._head(("raw[5]", "raw[6]", "raw[4]"))
-        return self._compile("raw, v", f"{head}, {self._fields(self.msg_class, slots.__getitem__)}")
+        source = (f"def encode(raw):\n"
+                  f"    n = raw[1]\n"
+                  f"    v = _unpack(raw[10:10 + n] + _pad[n] if n < {size} else raw[10:{10 + size}])\n"
+                  f"    return b''.join([{head}, {self._fields(cls, slots.__getitem__)}])\n")
+        exec(source, self._env)  # noqa: S102 (generated here)
+        return self._env.pop("encode")
 
     def prepare(self, from_frame_bytes: bool) -> None:
-        """Generate now the functions a MAVLink 2 record will need (encode_wire's, or encode's), not in a frame."""
+        """Generate now the functions a MAVLink 2 record will need (encode_frame's, or encode's), not in a frame."""
         if from_frame_bytes:
-            self._encode_wire
+            self._encode_frame
         else:
             self._encode_head_v2, self._encode_fields
 
@@ -171,10 +180,9 @@ class RecordEncoder:
         head = self._encode_head_v2 if raw[0] == MAGIC_V2 else self._encode_head_v1
         return head(raw) + fields
 
-    def encode_wire(self, raw: bytes, values) -> bytes:
-        """The same record from the MAVLink 2 frame raw and its payload's struct values (MessageCodec.payload_values):
-        no message object needed."""
-        return self._encode_wire(raw, values)
+    def encode_frame(self, raw: bytes) -> bytes:
+        """The same record from the MAVLink 2 frame raw alone: no message object needed."""
+        return self._encode_frame(raw)
 
 
 def _byte_fields(number: int) -> list[bytes]:

@@ -106,6 +106,8 @@ class FlightLog:
         self._schema_ids: dict[str, int] = {}
         self.channels: dict[str, Channel] = {}
         self._mavlink: dict[tuple[str, str, int], tuple[Channel, RecordEncoder]] = {}
+        # the fast path's messages, once seen on a link and direction: (link, direction, msgid) → write(t_us, raw)
+        self._frame_writers: dict[tuple[str, str, int], Callable[[int, bytes], None]] = {}
         self._encoders: dict[type, RecordEncoder] = {}
         self._last_fields: tuple[object, bytes] = (None, b"")  # the last message recorded, its fields part
         self._flush_at = time.monotonic() + FLUSH_S
@@ -139,7 +141,14 @@ class FlightLog:
 
         The fast path's messages (mavlink_fast.CODECS) in MAVLink 2 frames are encoded from the frame's own bytes, so
         msg may be None for them (UdpLink.send_values builds none); anything else from the pymavlink message."""
-        codec = mavlink_fast.BY_ID.get(raw[7] | raw[8] << 8 | raw[9] << 16) if raw[0] == mavlink_fast.MAGIC_V2 else None
+        if raw[0] == mavlink_fast.MAGIC_V2:
+            write_frame = self._frame_writers.get((link, direction, raw[7] | raw[8] << 8 | raw[9] << 16))
+            if write_frame is not None:
+                write_frame(t_us, raw)
+                return
+            codec = mavlink_fast.BY_ID.get(raw[7] | raw[8] << 8 | raw[9] << 16)
+        else:
+            codec = None
         cls = codec.cls if codec is not None else type(msg)
         key = (link, direction, cls.id)
         entry = self._mavlink.get(key)
@@ -151,9 +160,11 @@ class FlightLog:
                                                                             "msgid": str(cls.id)})
             entry = self._mavlink[key] = (Channel(self, cid, topic), encoder)
             self.channels[topic] = entry[0]
+            if codec is not None:
+                self._frame_writers[key] = _frame_writer(entry[0], encoder)
         channel, encoder = entry
         if codec is not None:
-            channel.write_bytes(t_us, encoder.encode_wire(raw, codec.payload_values(raw)))
+            channel.write_bytes(t_us, encoder.encode_frame(raw))
             return
         if msg is not self._last_fields[0]:  # the same message on the next link: its fields are encoded already
             self._last_fields = (msg, encoder.encode_fields(msg))
@@ -198,6 +209,15 @@ class FlightLog:
             self.writer.finish()
         finally:
             self.file.close()
+
+
+def _frame_writer(channel: Channel, encoder: RecordEncoder) -> Callable[[int, bytes], None]:
+    """write(t_us, raw): the record of one MAVLink 2 frame of a fast-path message, from its bytes alone."""
+    write, encode = channel.write_bytes, encoder.encode_frame
+
+    def write_frame(t_us: int, raw: bytes) -> None:
+        write(t_us, encode(raw))
+    return write_frame
 
 
 def run_metadata(airframe, params: dict[str, float] | None, seed: int | None, process: str,
