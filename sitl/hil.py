@@ -86,6 +86,9 @@ class HilStats:
             "realtime_factor": paired_sim / paired_wall if paired_wall > 0 else 0.0,
             "paired_wall_s": paired_wall,
             "paired_sim_s": paired_sim,
+            # the same interval on the system's monotonic clock, for a benchmark that pauses the processes
+            "paired_monotonic_s": self.paired_wall if self.paired_wall is not None else 0.0,
+            "end_monotonic_s": self.end_wall,
             "cpu_s": self.end_cpu - self.paired_cpu if self.paired_wall is not None else 0.0,
             "waiting_for_autopilot_s": self.waiting_s,
             "answer_wait_p50_us": float(np.percentile(np.frombuffer(self.waits), 50) * 1e6) if self.waits else 0.0,

@@ -1,14 +1,16 @@
 """The two processes together: lockstep throughput and CPU per sim second, logging overhead, and 1× pacing.
 
 Runs the default vehicle (HIL 250 Hz, physics 1 kHz, sensor noise on) flying a script (takeoff, a goto, hold) in
-lockstep for 60 s of sim time, without and with logging (eight times each, in pairs), then for 60 s at 1× (`--quick`:
-20 s and 10 s). Figures come from the processes' own statistics (`--stats`), counted from the first answered frame,
-so start-up does not count.
+lockstep for 60 s of sim time, without and with logging (eight pairs), then for 60 s at 1× (`--quick`: 20 s and
+10 s). Figures come from the processes' own statistics (`--stats`), counted from the first answered frame, so
+start-up does not count.
 
-The throughputs are the best run of each. The cost of logging is the median over the pairs of runs taken one after
-the other (without then with, and with then without, in turn, so that a drift does not always favour one side): a
-shared machine's speed drifts by ±20 % over minutes, and a pair sees about the same machine; the cost between the
-two best runs is printed too.
+The two stacks of a pair run at the same time, taking turns of SLICE_S of wall time: the one whose turn it is not is
+stopped (SIGSTOP), so the two never compete for the CPU, and each one's throughput is its sim time over its own
+turns. A shared machine's speed drifts by ±20 % over seconds to minutes; runs one after the other each saw another
+machine, turns a quarter of a second long see the same one. Lockstep does not mind the pauses (the peer's answer
+waits in its socket); a turn is well under the processes' link-loss times. The cost of logging is the median over
+the pairs; the throughputs are the best stack of each kind.
 """
 
 from __future__ import annotations
@@ -16,9 +18,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import statistics
 import tempfile
 import time
+
+SLICE_S = 0.25  # wall seconds a stack of a pair runs before the other's turn
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,15 +36,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 SCRIPT = "arm; takeoff 10; goto 30 0 -10; goto 30 30 -15; hold 1000"
 
 
-def _run(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag: str) -> dict:
-    from quadsitl.launch import VehicleProcesses, VehicleSpec, free_udp_port
+def _spec(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag: str):
+    from quadsitl.launch import VehicleSpec, free_udp_port
 
-    plant_stats = os.path.join(workdir, f"{tag}-plant.json")
-    ap_stats = os.path.join(workdir, f"{tag}-autopilot.json")
-    spec = VehicleSpec(instance=30, lockstep=lockstep, speed=1.0, seed=1, duration=duration, script=SCRIPT,
+    return VehicleSpec(instance=30, lockstep=lockstep, speed=1.0, seed=1, duration=duration, script=SCRIPT,
                        simulator_port=free_udp_port(), gcs_port=free_udp_port(), api_port=free_udp_port(),
-                       log_dir=log_dir, no_log=log_dir is None, quiet=True, stats_file=plant_stats,
-                       autopilot_args=["--stats", ap_stats, "--no-param-file"])
+                       log_dir=log_dir, no_log=log_dir is None, quiet=True,
+                       stats_file=os.path.join(workdir, f"{tag}-plant.json"),
+                       autopilot_args=["--stats", os.path.join(workdir, f"{tag}-autopilot.json"), "--no-param-file"])
+
+
+def _stats(spec) -> dict:
+    return {"plant": json.load(open(spec.stats_file)), "autopilot": json.load(open(spec.autopilot_args[1]))}
+
+
+def _run(spec, workdir: str, tag: str) -> dict:
+    """One stack alone, to its end."""
+    from quadsitl.launch import VehicleProcesses
+
     with open(os.path.join(workdir, f"{tag}.out"), "w") as out:
         procs = VehicleProcesses(spec, stdout=out, stderr=out).start()
         try:
@@ -47,9 +61,51 @@ def _run(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag
                 time.sleep(0.05)
         finally:
             procs.stop()
-    plant = json.load(open(plant_stats))
-    autopilot = json.load(open(ap_stats))
-    return {"plant": plant, "autopilot": autopilot}
+    return _stats(spec)
+
+
+def _signal_all(procs, sig) -> None:
+    for _, proc in procs.processes:
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
+
+def _run_in_turns(specs, workdir: str, tags) -> list[dict]:
+    """Stacks started together, each running in turn for SLICE_S while the others are stopped, to their ends; each
+    one's stats with "turn_realtime_factor": its paired sim time over the wall time of its turns in that span."""
+    from quadsitl.launch import VehicleProcesses
+
+    outs = [open(os.path.join(workdir, f"{tag}.out"), "w") for tag in tags]
+    stacks = []
+    turns: list[list[tuple[float, float]]] = [[] for _ in specs]
+    try:
+        for spec, out in zip(specs, outs):
+            stacks.append(VehicleProcesses(spec, stdout=out, stderr=out).start())
+            _signal_all(stacks[-1], signal.SIGSTOP)
+        while any(s.plant.poll() is None for s in stacks):
+            for k, procs in enumerate(stacks):
+                if procs.plant.poll() is not None:
+                    continue
+                start = time.monotonic()
+                _signal_all(procs, signal.SIGCONT)
+                time.sleep(SLICE_S)
+                _signal_all(procs, signal.SIGSTOP)
+                turns[k].append((start, time.monotonic()))
+    finally:
+        for procs in stacks:
+            _signal_all(procs, signal.SIGCONT)  # a stopped process would not see the SIGTERM
+            procs.stop()
+        for out in outs:
+            out.close()
+    results = []
+    for spec, spans in zip(specs, turns):
+        r = _stats(spec)
+        p = r["plant"]
+        active = sum(max(0.0, min(end, p["end_monotonic_s"]) - max(start, p["paired_monotonic_s"]))
+                     for start, end in spans)
+        r["turn_realtime_factor"] = p["paired_sim_s"] / active if active > 0 else 0.0
+        results.append(r)
+    return results
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -62,37 +118,38 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError(f"--repeats {args.repeats}: expected at least 1")
     realtime_seconds = 10.0 if args.quick else 60.0
     with tempfile.TemporaryDirectory(prefix="quadsitl-bench-") as work:
-        # without and with logging in turn: the machines are shared, and a neighbour's burst in one run would
-        # otherwise pass for the cost of logging
         bare_runs, logged_runs = [], []
         for k in range(args.repeats):
-            pair = [(bare_runs, None, f"lockstep-{k}"),
-                    (logged_runs, os.path.join(work, f"logs-{k}"), f"lockstep-logged-{k}")]
-            for runs, log_dir, tag in pair if k % 2 == 0 else pair[::-1]:
-                runs.append(_run(seconds, True, log_dir, work, tag))
-        paced = _run(realtime_seconds, False, None, work, "realtime")
-    bare, logged = (max(runs, key=lambda r: r["plant"]["realtime_factor"]) for runs in (bare_runs, logged_runs))
+            bare, logged = _run_in_turns(
+                [_spec(seconds, True, None, work, f"lockstep-{k}"),
+                 _spec(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}")],
+                work, [f"lockstep-{k}", f"lockstep-logged-{k}"])
+            bare_runs.append(bare)
+            logged_runs.append(logged)
+        paced = _run(_spec(realtime_seconds, False, None, work, "realtime"), work, "realtime")
+
+    def rtf(r) -> float:
+        return r["turn_realtime_factor"]
 
     def cpu_per_sim_s(r):
         return (r["plant"]["cpu_s"] + r["autopilot"]["cpu_s"]) / max(r["plant"]["paired_sim_s"], 1e-9)
 
-    rtf, rtf_logged = bare["plant"]["realtime_factor"], logged["plant"]["realtime_factor"]
-    pair_costs = [1.0 - g["plant"]["realtime_factor"] / b["plant"]["realtime_factor"]
-                  for b, g in zip(bare_runs, logged_runs) if b["plant"]["realtime_factor"] > 0]
+    bare, logged = max(bare_runs, key=rtf), max(logged_runs, key=rtf)
+    pair_costs = [1.0 - rtf(g) / rtf(b) for b, g in zip(bare_runs, logged_runs) if rtf(b) > 0]
     p = paced["plant"]
     return {
         "sim_seconds_lockstep": seconds,
         "lockstep_runs_each": args.repeats,
-        "realtime_factor_lockstep": rtf,
+        "realtime_factor_lockstep": rtf(bare),
         "cpu_s_per_sim_s_lockstep": cpu_per_sim_s(bare),
         "answer_wait_p50_us": bare["plant"]["answer_wait_p50_us"],
-        "realtime_factor_lockstep_logging": rtf_logged,
+        "realtime_factor_lockstep_logging": rtf(logged),
         "logging_throughput_cost": statistics.median(pair_costs) if pair_costs else 0.0,
         "logging_throughput_cost_pairs": pair_costs,
-        "logging_throughput_cost_best_runs": 1.0 - rtf_logged / rtf if rtf > 0 else 0.0,
+        "logging_throughput_cost_best_runs": 1.0 - rtf(logged) / rtf(bare) if rtf(bare) > 0 else 0.0,
         # every run, to see the spread a shared machine gives (the throughputs above are the best of each)
-        "realtime_factor_lockstep_runs": [r["plant"]["realtime_factor"] for r in bare_runs],
-        "realtime_factor_lockstep_logging_runs": [r["plant"]["realtime_factor"] for r in logged_runs],
+        "realtime_factor_lockstep_runs": [rtf(r) for r in bare_runs],
+        "realtime_factor_lockstep_logging_runs": [rtf(r) for r in logged_runs],
         "sim_seconds_1x": realtime_seconds,
         "realtime_factor_1x": p["realtime_factor"],
         "lateness_p99_ms": p["lateness_p99_ms"],
