@@ -60,3 +60,29 @@ def test_a_record_of_the_wrong_size_is_an_error_not_a_silent_cut():
     encoder = FlatEncoder("Wind", {"wind_ned": 3})
     with pytest.raises(ValueError, match="Wind: 5 values for a record of 4"):
         encoder.encode([1, 1.0, 2.0, 3.0, 4.0])
+
+
+@pytest.mark.parametrize("t_us", [0, 4000, 999_999, 1_000_000, 12_345_678_901, 2**40 + 3])
+def test_foxglove_pose_bytes_decode_to_what_protobuf_builds(t_us):
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+
+    from quadsitl.log.flat import FoxglovePoseEncoder
+
+    rng = random.Random(t_us)
+    encoder = FoxglovePoseEncoder("ned", "base_link", "map")
+    position = [rng.uniform(-1e3, 1e3), 0.0, -rng.uniform(0, 50)]
+    q = [rng.uniform(-1, 1) for _ in range(4)]
+    seconds, nanos = divmod(t_us * 1000, 1_000_000_000)
+    tf = FrameTransform(parent_frame_id="ned", child_frame_id="base_link")
+    tf.timestamp.seconds, tf.timestamp.nanos = seconds, nanos
+    tf.translation.x, tf.translation.y, tf.translation.z = position
+    tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = q
+    pose = PoseInFrame(frame_id="map")
+    pose.timestamp.CopyFrom(tf.timestamp)
+    pose.pose.position.CopyFrom(tf.translation)
+    pose.pose.orientation.CopyFrom(tf.rotation)
+    for packed, reference in ((encoder.transform(t_us, position, q), tf), (encoder.pose(t_us, position, q), pose)):
+        decoded = type(reference).FromString(packed)
+        assert decoded == reference
+        assert decoded.SerializeToString() == reference.SerializeToString()

@@ -104,3 +104,47 @@ class FlatEncoder:
                 setattr(m, field.name, values[k])
                 k += 1
         return m
+
+
+
+class FoxglovePoseEncoder:
+    """The vehicle's pose as `foxglove.FrameTransform` and `foxglove.PoseInFrame` wire bytes, in one struct.pack each
+    as FlatEncoder packs ours (filling the protobuf messages and serializing them cost ~4 µs a record, 100 a second
+    in the plant). The layout is Foxglove's: Vector3 {x 1, y 2, z 3}, Quaternion {x 1, y 2, z 3, w 4} (doubles),
+    Timestamp {seconds 1, nanos 2}; FrameTransform {timestamp 1, parent_frame_id 2, child_frame_id 3, translation 4,
+    rotation 5}; PoseInFrame {timestamp 1, frame_id 2, pose 3 {position 1, orientation 2}}. tests/test_log_flat.py
+    holds the bytes to what protobuf decodes and encodes."""
+
+    # a Vector3 and a Quaternion, each a length-delimited field: (field tag, length), then tag and value per double
+    _BODY = struct.Struct("<2sBdBdBd2sBdBdBdBd")
+    _VECTOR_TAGS, _QUATERNION_TAGS = (0x09, 0x11, 0x19), (0x09, 0x11, 0x19, 0x21)
+
+    def __init__(self, parent_frame_id: str, child_frame_id: str, frame_id: str):
+        def string(number: int, text: str) -> bytes:
+            data = text.encode()
+            return _tag(number, LENGTH) + varint(len(data)) + data
+
+        self._tf_names = string(2, parent_frame_id) + string(3, child_frame_id)
+        self._tf_fields = (_tag(4, LENGTH) + varint(27), _tag(5, LENGTH) + varint(36))
+        self._pose_head = string(2, frame_id) + _tag(3, LENGTH) + varint(self._BODY.size)
+        self._pose_fields = (_tag(1, LENGTH) + varint(27), _tag(2, LENGTH) + varint(36))
+
+    def _body(self, fields: tuple[bytes, bytes], position, q_wxyz) -> bytes:
+        (vx, vy, vz), (qx, qy, qz, qw) = self._VECTOR_TAGS, self._QUATERNION_TAGS
+        w, x, y, z = q_wxyz
+        return self._BODY.pack(fields[0], vx, position[0], vy, position[1], vz, position[2],
+                               fields[1], qx, x, qy, y, qz, z, qw, w)
+
+    @staticmethod
+    def _timestamp(t_us: int) -> bytes:
+        seconds, micros = divmod(t_us, 1_000_000)
+        body = b"\x08" + varint(seconds) + b"\x10" + varint(micros * 1000)
+        return b"\x0a" + varint(len(body)) + body
+
+    def transform(self, t_us: int, position, q_wxyz) -> bytes:
+        """FrameTransform at t_us: translation `position` (x, y, z), rotation `q_wxyz` (w, x, y, z)."""
+        return self._timestamp(t_us) + self._tf_names + self._body(self._tf_fields, position, q_wxyz)
+
+    def pose(self, t_us: int, position, q_wxyz) -> bytes:
+        """PoseInFrame at t_us, the same pose."""
+        return self._timestamp(t_us) + self._pose_head + self._body(self._pose_fields, position, q_wxyz)

@@ -28,7 +28,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl import mavlink_fast
-from quadsitl.log.flat import FlatEncoder
+from quadsitl.log.flat import FlatEncoder, FoxglovePoseEncoder
 from quadsitl.log.schema import schemas
 from quadsitl.log.writer import FlightLog, log_path, run_metadata
 from quadsitl.options import AUTOPILOT_LOG_RATE_HZ, DEFAULT_LOG_RATE_HZ
@@ -75,18 +75,25 @@ class Sink:
 
     def record(self, topic: str, encoder: FlatEncoder) -> Callable[[int, list], None]:
         """emit(t_us, values): one flat-encoded record (see FlatEncoder) to the log, and decoded to the view."""
-        ch = self.log.channel(topic, f"quadsitl.{encoder.schema}") if self.log else None
-        view, decode, encode = self.view, encoder.message_class.FromString, encoder.encode
+        emit_bytes, encode = self.packed(topic, f"quadsitl.{encoder.schema}", encoder.message_class), encoder.encode
+
+        def emit(t_us, values):
+            emit_bytes(t_us, encode(values))
+        return emit
+
+    def packed(self, topic: str, schema: str | type, message_class) -> Callable[[int, bytes], None]:
+        """emit(t_us, data): a message already packed as message_class's wire bytes (schema: as FlightLog.channel
+        takes it), to the log, and decoded to the view."""
+        ch = self.log.channel(topic, schema) if self.log else None
+        view, decode = self.view, message_class.FromString
         write = ch.write_bytes if ch else None
         if not view:  # the log alone: the hot path
-            def emit(t_us, values):
-                write(t_us, encode(values))
-        else:
-            def emit(t_us, values):
-                data = encode(values)
-                if write:
-                    write(t_us, data)
-                view.add(topic, t_us, decode(data))
+            return write or (lambda t_us, data: None)
+
+        def emit(t_us, data):
+            if write:
+                write(t_us, data)
+            view.add(topic, t_us, decode(data))
         return emit
 
 
@@ -145,9 +152,9 @@ class PlantRecorder:
         self.w_sensors = rec("/plant/sensors", FlatEncoder("SensorFrame", three))
         self.w_gps = rec("/plant/gps", FlatEncoder("GpsSample", three))
         FrameTransform, PoseInFrame = _foxglove("FrameTransform"), _foxglove("PoseInFrame")
-        self.tf = FrameTransform(parent_frame_id="ned", child_frame_id="base_link")
-        self.pose = PoseInFrame(frame_id="ned")
-        self.w_tf, self.w_pose = sink.channel("/plant/tf", FrameTransform), sink.channel("/plant/pose", PoseInFrame)
+        self.poses = FoxglovePoseEncoder(parent_frame_id="ned", child_frame_id="base_link", frame_id="ned")
+        self.w_tf = sink.packed("/plant/tf", FrameTransform, FrameTransform)
+        self.w_pose = sink.packed("/plant/pose", PoseInFrame, PoseInFrame)
         self.work = WorkQueue()
         if sink.log is not None:
             sink.log.prepare_mavlink(HIL_LINK_MESSAGES)
@@ -177,13 +184,12 @@ class PlantRecorder:
         put(self._sensor_records, t, server.frame)
         self._state_copy = None
         if state or pose:
-            x, y = p.x.copy(), p.y.copy()  # the physics rewrites both in place
+            xs, ys = p.x.tolist(), p.y.tolist()  # copies (the physics rewrites both in place), as the records take them
             if state:  # truth and motors wait for the answer: both for the frames that are stepped, as one pair
-                self._state_copy = (t, x, y, p.on_ground)
+                self._state_copy = (t, xs, ys, p.on_ground)
             if pose:
-                put(self._transform_record, t, x)
-                put(self._pose_record, t, x)
-                put(self._battery_wind_records, t, x, y, server.wind_ned)
+                put(self._pose_records, t, xs)
+                put(self._battery_wind_records, t, xs, ys, server.wind_ned)
         return True
 
     def on_frame(self, server, frame) -> None:
@@ -191,10 +197,8 @@ class PlantRecorder:
         with the command), from the snapshot's copies."""
         if server.time_us != self._snapshot_us:
             self.snapshot()
-        if self._state_copy is not None:
-            t, x, y, on_ground = self._state_copy
-            self.work.put(self._truth_record, t, x, y, on_ground)
-            self.work.put(self._motors_record, t, x, y, server.command)  # a new array each answer: a reference
+        if self._state_copy is not None:  # the command: a new array each answer, so a reference will do
+            self.work.put(self._state_records, *self._state_copy, server.command)
 
     def on_mavlink(self, link: str, direction: str, raw: bytes, msg) -> None:
         log, t = self.sink.log, self.server.time_us
@@ -210,37 +214,21 @@ class PlantRecorder:
             self.w_gps(t, [t, g.time_usec, g.lat_deg, g.lon_deg, g.alt_m, *g.vel_ned, g.fix_type, g.satellites,
                            g.eph_m, g.epv_m])
 
-    def _truth_record(self, t: int, x, y, on_ground: bool) -> None:
-        xs, ys = x.tolist(), y.tolist()
-        pos_s, vel_s, quat_s, rate_s, _ = self._x_slices
+    def _state_records(self, t: int, xs: list, ys: list, on_ground: bool, command) -> None:
+        """Truth and motors, from the state lists x and y."""
+        pos_s, vel_s, quat_s, rate_s, speed_s = self._x_slices
         self.w_truth(t, [t, *xs[pos_s], *xs[vel_s], *xs[quat_s], *xs[rate_s], *ys[3:6], *ys[0:3], on_ground])
-
-    def _motors_record(self, t: int, x, y, command) -> None:
-        xs, ys = x.tolist(), y.tolist()
         v_s, i_s, thrust_s, torque_s = self._y_slices
-        self.w_motors(t, [t, *command.tolist(), *ys[v_s], *ys[i_s], *xs[self._x_slices[4]], *ys[thrust_s],
-                          *ys[torque_s]])
+        self.w_motors(t, [t, *command.tolist(), *ys[v_s], *ys[i_s], *xs[speed_s], *ys[thrust_s], *ys[torque_s]])
 
-    def _transform_record(self, t: int, x) -> None:
-        tf = self.tf
-        self._set_pose(t, x, tf.timestamp, tf.translation, tf.rotation)
-        self.w_tf(t, tf)
+    def _pose_records(self, t: int, xs: list) -> None:
+        """The Foxglove transform and pose of the state list x."""
+        position, q = xs[self._x_slices[0]], xs[self._x_slices[2]]
+        self.w_tf(t, self.poses.transform(t, position, q))
+        self.w_pose(t, self.poses.pose(t, position, q))
 
-    def _pose_record(self, t: int, x) -> None:
-        pose = self.pose
-        self._set_pose(t, x, pose.timestamp, pose.pose.position, pose.pose.orientation)
-        self.w_pose(t, pose)
-
-    def _set_pose(self, t: int, x, stamp, position, orientation) -> None:
-        """A Foxglove message's time, position and orientation fields from the state x."""
-        xs = x.tolist()
-        stamp.seconds, stamp.nanos = divmod(t * 1000, 1_000_000_000)
-        position.x, position.y, position.z = xs[self._x_slices[0]]
-        orientation.w, orientation.x, orientation.y, orientation.z = xs[self._x_slices[2]]
-
-    def _battery_wind_records(self, t: int, x, y, wind) -> None:
-        ys = y.tolist()
-        self.w_battery(t, [t, ys[6], ys[7], ys[8], float(x[self._charge]) / 3600.0])
+    def _battery_wind_records(self, t: int, xs: list, ys: list, wind) -> None:
+        self.w_battery(t, [t, ys[6], ys[7], ys[8], xs[self._charge] / 3600.0])
         self.w_wind(t, [t, *wind.tolist()])
 
     def close(self) -> None:
