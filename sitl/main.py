@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         summary.update(server.vehicle_summary())
         server.close()
         server.say("stopped: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                                           for k, v in summary.items()))
+                                           for k, v in summary.items() if not k.endswith("_monotonic_s")))
         if args.stats:
             with open(args.stats, "w") as f:
                 json.dump(summary, f, indent=2)

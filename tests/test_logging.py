@@ -354,6 +354,15 @@ def test_log_info_summarizes_the_flight(flight, plant_log):
     assert all(f["complete"] for f in info["files"])
 
 
+def test_log_info_into_a_reader_that_stops_early_ends_quietly(flight):
+    """`quadsitl log info LOG | head -1`: the reader has closed the pipe when it writes; no traceback, SIGPIPE's code."""
+    proc = subprocess.Popen([sys.executable, "-m", "quadsitl", "log", "info", flight["plant"]], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # gone before the first line (a summary fits the pipe's buffer: head's exit after one comes too late)
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141 and "Traceback" not in stderr and "Error" not in stderr, stderr
+
+
 def test_bad_files_get_one_line_errors(flight, tmp_path):
     text = tmp_path / "notes.txt"
     text.write_text("not a log\n")
