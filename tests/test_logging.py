@@ -355,10 +355,11 @@ def test_log_info_summarizes_the_flight(flight, plant_log):
 
 
 def test_log_info_into_a_reader_that_stops_early_ends_quietly(flight):
-    """`quadsitl log info LOG | head -1`: the reader has closed the pipe when it writes; no traceback, SIGPIPE's code."""
+    """`quadsitl log info LOG | head -1`: the reader has closed the pipe when it writes; no traceback, SIGPIPE's
+    code."""
     proc = subprocess.Popen([sys.executable, "-m", "quadsitl", "log", "info", flight["plant"]], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
-    proc.stdout.close()  # gone before the first line (a summary fits the pipe's buffer: head's exit after one comes too late)
+    proc.stdout.close()  # gone before the first line: a summary fits in the pipe's buffer, closing after is too late
     stderr = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141 and "Traceback" not in stderr and "Error" not in stderr, stderr
 

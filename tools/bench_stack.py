@@ -36,18 +36,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 SCRIPT = "arm; takeoff 10; goto 30 0 -10; goto 30 30 -15; hold 1000"
 
 
+def _stats_files(workdir: str, tag: str) -> dict[str, str]:
+    """Where each process of a run writes its --stats."""
+    return {process: os.path.join(workdir, f"{tag}-{process}.json") for process in ("plant", "autopilot")}
+
+
 def _spec(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag: str):
     from quadsitl.launch import VehicleSpec, free_udp_port
 
+    files = _stats_files(workdir, tag)
     return VehicleSpec(instance=30, lockstep=lockstep, speed=1.0, seed=1, duration=duration, script=SCRIPT,
                        simulator_port=free_udp_port(), gcs_port=free_udp_port(), api_port=free_udp_port(),
-                       log_dir=log_dir, no_log=log_dir is None, quiet=True,
-                       stats_file=os.path.join(workdir, f"{tag}-plant.json"),
-                       autopilot_args=["--stats", os.path.join(workdir, f"{tag}-autopilot.json"), "--no-param-file"])
+                       log_dir=log_dir, no_log=log_dir is None, quiet=True, stats_file=files["plant"],
+                       autopilot_args=["--stats", files["autopilot"], "--no-param-file"])
 
 
-def _stats(spec) -> dict:
-    return {"plant": json.load(open(spec.stats_file)), "autopilot": json.load(open(spec.autopilot_args[1]))}
+def _stats(workdir: str, tag: str) -> dict:
+    return {process: json.load(open(path)) for process, path in _stats_files(workdir, tag).items()}
 
 
 def _run(spec, workdir: str, tag: str) -> dict:
@@ -61,7 +66,7 @@ def _run(spec, workdir: str, tag: str) -> dict:
                 time.sleep(0.05)
         finally:
             procs.stop()
-    return _stats(spec)
+    return _stats(workdir, tag)
 
 
 def _signal_all(procs, sig) -> None:
@@ -98,8 +103,8 @@ def _run_in_turns(specs, workdir: str, tags) -> list[dict]:
         for out in outs:
             out.close()
     results = []
-    for spec, spans in zip(specs, turns):
-        r = _stats(spec)
+    for tag, spans in zip(tags, turns):
+        r = _stats(workdir, tag)
         p = r["plant"]
         active = sum(max(0.0, min(end, p["end_monotonic_s"]) - max(start, p["paired_monotonic_s"]))
                      for start, end in spans)

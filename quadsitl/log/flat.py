@@ -106,7 +106,6 @@ class FlatEncoder:
         return m
 
 
-
 class FoxglovePoseEncoder:
     """The vehicle's pose as `foxglove.FrameTransform` and `foxglove.PoseInFrame` wire bytes, in one struct.pack each
     as FlatEncoder packs ours (filling the protobuf messages and serializing them cost ~4 µs a record, 100 a second
@@ -118,6 +117,7 @@ class FoxglovePoseEncoder:
     # a Vector3 and a Quaternion, each a length-delimited field: (field tag, length), then tag and value per double
     _BODY = struct.Struct("<2sBdBdBd2sBdBdBdBd")
     _VECTOR_TAGS, _QUATERNION_TAGS = (0x09, 0x11, 0x19), (0x09, 0x11, 0x19, 0x21)
+    _VECTOR_SIZE, _QUATERNION_SIZE = 9 * len(_VECTOR_TAGS), 9 * len(_QUATERNION_TAGS)  # a 1-byte tag and 8 bytes each
 
     def __init__(self, parent_frame_id: str, child_frame_id: str, frame_id: str):
         def string(number: int, text: str) -> bytes:
@@ -125,9 +125,11 @@ class FoxglovePoseEncoder:
             return _tag(number, LENGTH) + varint(len(data)) + data
 
         self._tf_names = string(2, parent_frame_id) + string(3, child_frame_id)
-        self._tf_fields = (_tag(4, LENGTH) + varint(27), _tag(5, LENGTH) + varint(36))
+        self._tf_fields = (_tag(4, LENGTH) + varint(self._VECTOR_SIZE),
+                           _tag(5, LENGTH) + varint(self._QUATERNION_SIZE))
         self._pose_head = string(2, frame_id) + _tag(3, LENGTH) + varint(self._BODY.size)
-        self._pose_fields = (_tag(1, LENGTH) + varint(27), _tag(2, LENGTH) + varint(36))
+        self._pose_fields = (_tag(1, LENGTH) + varint(self._VECTOR_SIZE),
+                             _tag(2, LENGTH) + varint(self._QUATERNION_SIZE))
 
     def _body(self, fields: tuple[bytes, bytes], position, q_wxyz) -> bytes:
         (vx, vy, vz), (qx, qy, qz, qw) = self._VECTOR_TAGS, self._QUATERNION_TAGS

@@ -60,8 +60,9 @@ class RecordEncoder:
 
     Functions are generated per class, each when first needed: the header part from a frame's bytes `lambda raw:
     b"".join([...])` (MAVLink 2 or 1) and the fields part from a message object `lambda m: ...`, apart (a message sent
-    on two links is encoded once); or the whole record from a MAVLink 2 frame's bytes alone (`encode_frame`). Each joins the record's fields in number order: the raw frame and header varints, runs of fixed-width
-    scalars in one precompiled struct each (tags as constants), varints, strings and arrays through the helpers below.
+    on two links is encoded once); or the whole record from a MAVLink 2 frame's bytes alone (`encode_frame`). Each
+    joins the record's fields in number order: the raw frame and header varints, runs of fixed-width scalars in one
+    precompiled struct each (tags as constants), varints, strings and arrays through the helpers below.
     Written zeros decode like skipped ones."""
 
     def __init__(self, msg_class):

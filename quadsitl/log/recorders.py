@@ -4,8 +4,8 @@ Both processes run at 250 Hz in lockstep, so the work here is kept off the criti
 
 - at the frame, a recorder only takes a snapshot: the plant copies the frame's state as soon as the frame is sent,
   in the time the autopilot computes its answer (the truth and motors records, the motors one needing that answer,
-  are queued at the frame itself, from those copies); the autopilot keeps references to its estimate and setpoints (fresh objects each frame), after its
-  answer has left; the link taps queue the MAVLink messages as they pass;
+  are queued at the frame itself, from those copies); the autopilot keeps references to its estimate and setpoints
+  (fresh objects each frame), after its answer has left; the link taps queue the MAVLink messages as they pass;
 - the rest (MAVLink records, the plant's records, writing to the file) is done one item at a time by `idle()`, which
   the process calls while it waits for its peer (`UdpLink.wait(idle=...)`): the work fills the time the other process
   computes instead of adding to it. The queue is bounded (MAX_QUEUE): a process with no time to spare records in line,
@@ -161,7 +161,7 @@ class PlantRecorder:
         self.frames = 0
         self.state_due = Schedule(log_rate)  # truth and motors (sensors: every frame)
         self._snapshot_us: int | None = None  # the frame time of the last snapshot
-        self._state_copy = None  # (t, x, y, on ground) of it, when the state is due
+        self._state_copy = None  # (t, x as a list, y as a list, on ground) of it, when the state is due
         server.frame_hooks.append(self.on_frame)
         server.idle_hooks.extend([self.snapshot, *sink.idle_hooks(self.work)])
         tap_link(self, server.link)

@@ -141,14 +141,14 @@ class FlightLog:
 
         The fast path's messages (mavlink_fast.CODECS) in MAVLink 2 frames are encoded from the frame's own bytes, so
         msg may be None for them (UdpLink.send_values builds none); anything else from the pymavlink message."""
+        codec = None
         if raw[0] == mavlink_fast.MAGIC_V2:
-            write_frame = self._frame_writers.get((link, direction, raw[7] | raw[8] << 8 | raw[9] << 16))
+            msgid = raw[7] | raw[8] << 8 | raw[9] << 16
+            write_frame = self._frame_writers.get((link, direction, msgid))
             if write_frame is not None:
                 write_frame(t_us, raw)
                 return
-            codec = mavlink_fast.BY_ID.get(raw[7] | raw[8] << 8 | raw[9] << 16)
-        else:
-            codec = None
+            codec = mavlink_fast.BY_ID.get(msgid)
         cls = codec.cls if codec is not None else type(msg)
         key = (link, direction, cls.id)
         entry = self._mavlink.get(key)
@@ -160,12 +160,11 @@ class FlightLog:
                                                                             "msgid": str(cls.id)})
             entry = self._mavlink[key] = (Channel(self, cid, topic), encoder)
             self.channels[topic] = entry[0]
-            if codec is not None:
-                self._frame_writers[key] = _frame_writer(entry[0], encoder)
+            if codec is not None:  # from now on through the frame writer, above
+                self._frame_writers[key] = write_frame = _frame_writer(entry[0], encoder)
+                write_frame(t_us, raw)
+                return
         channel, encoder = entry
-        if codec is not None:
-            channel.write_bytes(t_us, encoder.encode_frame(raw))
-            return
         if msg is not self._last_fields[0]:  # the same message on the next link: its fields are encoded already
             self._last_fields = (msg, encoder.encode_fields(msg))
         channel.write_bytes(t_us, encoder.encode_with_fields(raw, self._last_fields[1]))
