@@ -333,7 +333,7 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
                           param_file=None if args.no_param_file else param_file, control=args.control)
     if not args.no_gcs:
         from autopilot.gcs import GroundInterface
-        from quadsitl.launch import local_port_or_any
+        from tools.launch import local_port_or_any
         from quadsitl.mavlink import LinkUrl
 
         links = [("gcs", LinkUrl("udpout", (HOST, args.gcs_port or GCS_PORT)),
@@ -361,7 +361,7 @@ def _window(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import settle_heap
+    from quadsitl.process import settle_heap
     from quadsitl.stopping import stop_on_signals
 
     from quadsitl.log.recorders import attach_autopilot_log

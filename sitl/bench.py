@@ -41,7 +41,7 @@ class AltitudeHold:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from quadsitl.cli import settle_heap
+    from quadsitl.process import settle_heap
     from quadsitl.errors import UserError
     from quadsitl.geodesy import DEFAULT_HOME
     from sitl.airframe import load_airframe

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.atmosphere import STANDARD_GRAVITY
+from quadsitl.atmosphere import STANDARD_GRAVITY
 
 FRICTION_SLIP_SPEED_M_S = 0.01  # friction regularisation: full Coulomb force above ~this slip speed
 MAX_PENETRATION_M = 0.02  # deepest a contact point may go below the ground plane (m)

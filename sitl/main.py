@@ -120,7 +120,7 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.cli import settle_heap
+    from quadsitl.process import settle_heap
     from quadsitl.stopping import stop_on_signals
 
     from quadsitl.log.recorders import attach_plant_log

@@ -8,7 +8,7 @@ import sys
 
 def test_bench_plant_writes_its_figures(tmp_path):
     out = tmp_path / "plant.json"
-    proc = subprocess.run([sys.executable, "-m", "quadsitl", "bench", "plant", "--seconds", "0.5", "--batch", "2",
+    proc = subprocess.run([sys.executable, "-m", "tools", "bench", "plant", "--seconds", "0.5", "--batch", "2",
                            "--json", str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     figures = json.loads(out.read_text())
@@ -20,7 +20,7 @@ def test_bench_plant_writes_its_figures(tmp_path):
 
 
 def test_bench_bad_argument_is_one_line_exit_2():
-    proc = subprocess.run([sys.executable, "-m", "quadsitl", "bench", "plant", "--seconds", "-3"],
+    proc = subprocess.run([sys.executable, "-m", "tools", "bench", "plant", "--seconds", "-3"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

@@ -43,7 +43,7 @@ def _spec(tmp_path: Path, runs: int = 3, logs: str = "failed") -> Path:
 
 
 def _campaign(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "quadsitl", "campaign", "run", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "tools", "campaign", "run", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 

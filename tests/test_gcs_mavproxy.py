@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from quadsitl.geodesy import GeoPoint
-from quadsitl.launch import free_udp_port
+from tools.launch import free_udp_port
 from tools.mission_files import save_waypoints, square_mission
 from tools.simulation import Simulation
 

@@ -22,7 +22,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadsitl.launch import free_udp_port
+from tools.launch import free_udp_port
 from sitl.airframe import load_airframe
 from tools.simulation import Simulation
 
@@ -34,7 +34,7 @@ AUTOPILOT_STATE_HZ = 50.0  # estimate, control, PID: quadsitl.options.AUTOPILOT_
 
 
 def quadsitl(*args, check=True, timeout=120):
-    done = subprocess.run([sys.executable, "-m", "quadsitl", *map(str, args)], capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-m", "tools", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
     if check and done.returncode != 0:
         raise AssertionError(f"quadsitl {' '.join(map(str, args))} failed ({done.returncode}):\n{done.stderr}")
@@ -195,9 +195,9 @@ def test_an_autopilot_started_alone_logs_its_simulator_link_too(tmp_path):
     # against a simulator that is not ours, nobody else would log the link
     port = free_udp_port()
     common = ["--log-dir", str(tmp_path), "--quiet"]
-    plant = subprocess.Popen([sys.executable, "-m", "quadsitl", "plant", "--port", str(port), "--lockstep",
+    plant = subprocess.Popen([sys.executable, "-m", "tools", "plant", "--port", str(port), "--lockstep",
                               "--duration", "3", "--no-log", "--quiet"])
-    autopilot = subprocess.Popen([sys.executable, "-m", "quadsitl", "autopilot", "--plant", f"127.0.0.1:{port}",
+    autopilot = subprocess.Popen([sys.executable, "-m", "tools", "autopilot", "--plant", f"127.0.0.1:{port}",
                                   "--gcs-port", str(free_udp_port()), "--api-port", str(free_udp_port()),
                                   "--no-param-file", *common])
     try:
@@ -357,7 +357,7 @@ def test_log_info_summarizes_the_flight(flight, plant_log):
 def test_log_info_into_a_reader_that_stops_early_ends_quietly(flight):
     """`quadsitl log info LOG | head -1`: the reader has closed the pipe when it writes; no traceback, SIGPIPE's
     code."""
-    proc = subprocess.Popen([sys.executable, "-m", "quadsitl", "log", "info", flight["plant"]], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "tools", "log", "info", flight["plant"]], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
     proc.stdout.close()  # gone before the first line: a summary fits in the pipe's buffer, closing after is too late
     stderr = proc.stderr.read().decode()

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from quadsitl.launch import VehicleProcesses, VehicleSpec, free_udp_port
+from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
 from quadsitl.log.reader import FlightLogs
 from quadsitl.mavlink import UdpLink
 
@@ -54,7 +54,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
     assert estimate_times[-1] >= last_us - 1_000_000, (estimate_times[-1], last_us)
 
     # the tools read the killed run, with a one-line warning per file
-    done = subprocess.run([sys.executable, "-m", "quadsitl", "log", "info", "--json", *map(str, files)],
+    done = subprocess.run([sys.executable, "-m", "tools", "log", "info", "--json", *map(str, files)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert len(done.stderr.strip().splitlines()) == 2 and "Traceback" not in done.stderr

@@ -21,7 +21,7 @@ EXAMPLES = ROOT / "examples"
 
 
 def mission_run(*args, timeout=300):
-    proc = subprocess.run([sys.executable, "-m", "quadsitl", "mission", "run", *map(str, args), "--quiet"],
+    proc = subprocess.run([sys.executable, "-m", "tools", "mission", "run", *map(str, args), "--quiet"],
                           capture_output=True, text=True, timeout=timeout, cwd=ROOT)
     return proc
 

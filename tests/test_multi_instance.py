@@ -8,7 +8,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from quadsitl.launch import free_udp_port
+from tools.launch import free_udp_port
 
 pytestmark = pytest.mark.stack
 
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.stack
 def test_two_vehicles_appear_separately_and_stop_cleanly():
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    up = subprocess.Popen([sys.executable, "-m", "quadsitl", "up", "--instances", "2", "--instance", "20",
+    up = subprocess.Popen([sys.executable, "-m", "tools", "up", "--instances", "2", "--instance", "20",
                            "--lockstep", "--no-log", "--gcs-port", str(port), "--script", "arm; takeoff 3; hold 1000"],
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -35,7 +35,7 @@ def test_two_vehicles_appear_separately_and_stop_cleanly():
         gcs.close()
     assert up.returncode == 0, out
     assert "simulator udp 127.0.0.1:4580" in out and "simulator udp 127.0.0.1:4581" in out
-    leftover = subprocess.run(["pgrep", "-f", "quadsitl (plant|autopilot) --airframe default --instance 2[01]"],
+    leftover = subprocess.run(["pgrep", "-f", " -m (sitl|autopilot) --airframe default --instance 2[01]"],
                               capture_output=True, text=True).stdout
     assert not leftover.strip(), f"processes left behind: {leftover}"
 

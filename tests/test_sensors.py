@@ -8,7 +8,7 @@ import pytest
 from quadsitl.geodesy import DEFAULT_HOME, GeoPoint, LocalFrame
 from quadsitl.magfield import field_ned_gauss
 from quadsitl.rotations import quat_from_euler
-from sitl import atmosphere
+from quadsitl import atmosphere
 from sitl.sensors import SensorSuite, Truth
 from sitl.sensors.suite import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS
 

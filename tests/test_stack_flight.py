@@ -103,7 +103,7 @@ def test_the_plant_sends_truth_only_to_an_autopilot_that_estimates_with_it(estim
 
 
 def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
-    up = subprocess.Popen([sys.executable, "-m", "quadsitl", "up", "--instance", "9", "--no-log", "--speed", "2",
+    up = subprocess.Popen([sys.executable, "-m", "tools", "up", "--instance", "9", "--no-log", "--speed", "2",
                            "--script", "arm; takeoff 6; hold 100"],
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -117,7 +117,7 @@ def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
                 break
         else:
             pytest.fail("never took off:\n" + "".join(lines))
-        children = subprocess.run(["pgrep", "-P", str(up.pid), "-f", "quadsitl autopilot"], capture_output=True,
+        children = subprocess.run(["pgrep", "-P", str(up.pid), "-f", " -m autopilot "], capture_output=True,
                                   text=True).stdout.split()
         assert children, "no autopilot child found"
         os.kill(int(children[0]), signal.SIGKILL)
@@ -135,7 +135,7 @@ def test_bad_arguments_one_line_exit_2():
     for args, fragment in ((["--airframe", "nope"], "unknown airframe 'nope'"),
                            (["--home", "91,0,0"], "latitude 91"),
                            (["--speed", "-3"], "expected a positive number")):
-        proc = subprocess.run([sys.executable, "-m", "quadsitl", "up", *args], capture_output=True, text=True,
+        proc = subprocess.run([sys.executable, "-m", "tools", "up", *args], capture_output=True, text=True,
                               timeout=60)
         assert proc.returncode == 2, (args, proc.stderr)
         assert fragment in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
@@ -146,7 +146,7 @@ def test_port_in_use_is_refused():
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 4560 + 11))
-        proc = subprocess.run([sys.executable, "-m", "quadsitl", "up", "--instance", "11"], capture_output=True,
+        proc = subprocess.run([sys.executable, "-m", "tools", "up", "--instance", "11"], capture_output=True,
                               text=True, timeout=60)
     assert proc.returncode == 2
     assert "UDP port 4571" in proc.stderr and "in use" in proc.stderr

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from sitl.validation.scenarios import SCENARIOS
+from tools.validation.scenarios import SCENARIOS
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.__name__)
@@ -18,7 +18,7 @@ def test_scenario_rows_pass(scenario):
 
 def test_validate_cli_writes_json_and_plots(tmp_path):
     out = tmp_path / "rows.json"
-    proc = subprocess.run([sys.executable, "-m", "quadsitl", "validate", "--json", str(out), "--log-dir",
+    proc = subprocess.run([sys.executable, "-m", "tools", "validate", "--json", str(out), "--log-dir",
                            str(tmp_path / "logs")], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rows = json.loads(out.read_text())
@@ -43,7 +43,7 @@ def test_validate_cli_writes_json_and_plots(tmp_path):
 
 
 def test_validate_cli_bad_argument_is_one_line_exit_2():
-    proc = subprocess.run([sys.executable, "-m", "quadsitl", "validate", "--only", "no-such-scenario"],
+    proc = subprocess.run([sys.executable, "-m", "tools", "validate", "--only", "no-such-scenario"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "no scenario matches" in proc.stderr

@@ -42,7 +42,7 @@ def _stats_files(workdir: str, tag: str) -> dict[str, str]:
 
 
 def _spec(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag: str):
-    from quadsitl.launch import VehicleSpec, free_udp_port
+    from tools.launch import VehicleSpec, free_udp_port
 
     files = _stats_files(workdir, tag)
     return VehicleSpec(instance=30, lockstep=lockstep, speed=1.0, seed=1, duration=duration, script=SCRIPT,
@@ -57,7 +57,7 @@ def _stats(workdir: str, tag: str) -> dict:
 
 def _run(spec, workdir: str, tag: str) -> dict:
     """One stack alone, to its end."""
-    from quadsitl.launch import VehicleProcesses
+    from tools.launch import VehicleProcesses
 
     with open(os.path.join(workdir, f"{tag}.out"), "w") as out:
         procs = VehicleProcesses(spec, stdout=out, stderr=out).start()
@@ -78,7 +78,7 @@ def _signal_all(procs, sig) -> None:
 def _run_in_turns(specs, workdir: str, tags) -> list[dict]:
     """Stacks started together, each running in turn for SLICE_S while the others are stopped, to their ends; each
     one's stats with "turn_realtime_factor": its paired sim time over the wall time of its turns in that span."""
-    from quadsitl.launch import VehicleProcesses
+    from tools.launch import VehicleProcesses
 
     outs = [open(os.path.join(workdir, f"{tag}.out"), "w") for tag in tags]
     stacks = []

@@ -36,7 +36,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.modes import Mode
-from quadsitl.launch import VehicleProcesses, VehicleSpec, free_udp_port
+from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
 from quadsitl.mavlink import UdpLink
 from quadsitl.mission_items import MISSION, MissionItem
 

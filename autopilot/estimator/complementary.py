@@ -17,7 +17,7 @@ from collections import deque
 from autopilot.estimator.base import Estimator
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import declination_rad
-from sitl.atmosphere import altitude_from_pressure_m
+from quadsitl.atmosphere import altitude_from_pressure_m
 
 G = 9.80665
 BARO_ZERO_SAMPLES = 25

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl import atmosphere
+from quadsitl import atmosphere
 from sitl.sensors.base import DriftingBias, normal_blocks, white_sigma
 
 

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from quadsitl.compiled import borrow
-from sitl import atmosphere
+from quadsitl import atmosphere
 from sitl.sensors.suite import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS, SensorFrame, SensorSuite
 
 BLOCK = 256  # noise samples drawn per refill, as NormalBlocks

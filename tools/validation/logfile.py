@@ -12,7 +12,7 @@ from mcap.writer import CompressionType, Writer
 
 from quadsitl import __version__
 from quadsitl.log.writer import git_revision
-from sitl.validation.report import Row, Trace
+from tools.validation.report import Row, Trace
 
 ROW_SCHEMA = {"type": "object", "properties": {
     "scenario": {"type": "string"}, "quantity": {"type": "string"}, "seed": {"type": "number"},

@@ -22,7 +22,7 @@ from sitl import electrics
 from sitl.airframe import Airframe, load_airframe
 from sitl.battery import ideal_supply
 from sitl.environment import Environment
-from sitl.validation.report import Row, Trace
+from tools.validation.report import Row, Trace
 from sitl.vehicle import Plant
 
 RPS = 2 * math.pi  # rad/s per rev/s
@@ -378,7 +378,7 @@ def _settle_time(t: np.ndarray, x: np.ndarray, target: float, band: float) -> fl
 def seed000_closed_loop(backend: str = "fast") -> tuple[list[Row], Trace]:
     """Fig. 12: from roll 0.6, pitch 0.8, yaw 0.5 rad and 5 m, the four PID loops bring the vehicle level, to yaw 0
     and to 2 m. Settling and overshoot are reported next to what the figure shows; the final state is checked."""
-    from autopilot.control.seed000 import Seed000Controller, Seed000Gains, routh_margin
+    from tools.validation.seed000_control import Seed000Controller, Seed000Gains, routh_margin
     from quadsitl.rotations import quat_from_euler, quat_to_euler
 
     airframe = load_airframe("hossain2010")

@@ -38,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _specs(args: argparse.Namespace):
     from autopilot.main import parse_param_overrides
     from quadsitl.errors import UserError
-    from quadsitl.launch import VehicleSpec, check_udp_port_free
+    from tools.launch import VehicleSpec, check_udp_port_free
     from quadsitl.mavlink import LinkUrl
     from sitl.airframe import load_airframe
 
@@ -65,7 +65,7 @@ def _specs(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from quadsitl.stopping import stop_on_signals
 
-    from quadsitl.launch import VehicleProcesses, describe_exit
+    from tools.launch import VehicleProcesses, describe_exit
     from quadsitl.log.recorders import RERUN_ENV
     from quadsitl.ports import HOST
 

@@ -112,7 +112,7 @@ class VehicleSpec:
         return self.simulator_port or self.ports.simulator
 
     def plant_command(self) -> list[str]:
-        cmd = [sys.executable, "-m", "quadsitl", "plant", "--airframe", self.airframe, "--instance",
+        cmd = [sys.executable, "-m", "sitl", "--airframe", self.airframe, "--instance",
                str(self.instance), "--port", str(self.sim_port), "--seed", str(self.seed)]
         cmd += ["--lockstep"] if self.lockstep else ["--speed", repr(self.speed)]
         if self.home:
@@ -135,7 +135,7 @@ class VehicleSpec:
         return cmd + self.plant_args
 
     def autopilot_command(self) -> list[str]:
-        cmd = [sys.executable, "-m", "quadsitl", "autopilot", "--airframe", self.airframe, "--instance",
+        cmd = [sys.executable, "-m", "autopilot", "--airframe", self.airframe, "--instance",
                str(self.instance), "--plant", f"{HOST}:{self.sim_port}", "--estimator", self.estimator]
         if self.gcs_port is not None:
             cmd += ["--gcs-port", str(self.gcs_port)]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from quadsitl.errors import UserError
 from quadsitl.runs import log_dir, utc_stamp
-from sitl.validation.report import format_table, write_json, write_plots
+from tools.validation.report import format_table, write_json, write_plots
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def selected_scenarios(only: list[str] | None):
-    from sitl.validation.scenarios import SCENARIOS
+    from tools.validation.scenarios import SCENARIOS
 
     chosen = [s for s in SCENARIOS if not only or any(o in s.__name__ for o in only)]
     if not chosen:
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(rows))
     stamp = utc_stamp()
     if not args.no_log:
-        from sitl.validation.logfile import write_validation_log
+        from tools.validation.logfile import write_validation_log
 
         path = write_validation_log(log_dir(args.log_dir) / f"{stamp}_validate.mcap", rows, traces, args.backend)
         print(f"log: {path}")

@@ -1,0 +1,55 @@
+"""What every long-running process of ours does the same way before its frame loop."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from types import ModuleType
+from typing import Callable
+
+from quadsitl.errors import UserError
+
+# Young-generation collections this far apart, and the older ones rarer: a 250 Hz frame allocates a few hundred
+# short-lived objects that reference counting frees anyway
+GC_THRESHOLDS = (20_000, 20, 100)
+
+
+def settle_heap() -> None:
+    """Before a process's frame loop: move everything built so far (modules, numba's compiled code, the vehicle) out
+    of the cyclic garbage collector's sight, and collect young objects less often. A full collection walked ~115,000
+    startup objects, 30-45 ms at a time, inside a frame; in lockstep that is time added to the run."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(*GC_THRESHOLDS)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with the house rule for bad input: one line naming what is wrong, exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def run_command(prog: str, run: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
+    """run(args) with the outcomes every command shares: a UserError is one line and its exit code (2); a reader that
+    went away (`quadsitl log info LOG | head`) ends quietly, as Unix tools do."""
+    try:
+        return int(run(args) or 0)
+    except UserError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to flush at exit
+        return 141  # what a shell shows for a process stopped by SIGPIPE
+
+
+def module_main(prog: str, module: ModuleType, argv: list[str] | None = None) -> int:
+    """`python -m PACKAGE`: one process's own command line (module.add_arguments, module.run)."""
+    parser = OneLineParser(prog=prog, description=(module.__doc__ or "").splitlines()[0])
+    module.add_arguments(parser)
+    return run_command(prog, module.run, parser.parse_args(argv))
