@@ -14,43 +14,19 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import flight_tasks as tasks
 from autopilot.control.cascade import NAN, TrajectorySetpoint
-from quadsitl.mission_items import MissionItem
+from quadsitl import mission_items
+from quadsitl.mission_items import MAX_ITEMS, RELATIVE_FRAMES, MissionItem
+
+__all__ = ["MAX_ITEMS", "MissionRunner", "MissionTask", "item_problem"]  # MAX_ITEMS: the GCS's upload limit
 
 M = mavlink
-NAV_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_LOITER_TIME,
-                M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
-DO_COMMANDS = (M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_JUMP)
-SUPPORTED_COMMANDS = NAV_COMMANDS + DO_COMMANDS
-GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-MAX_ITEMS = 500
 
 
 def item_problem(item: MissionItem, count: int) -> tuple[int, str] | None:
-    """Why a mission item cannot be flown: (MAV_MISSION_RESULT, reason), or None if it can."""
-    if item.command not in SUPPORTED_COMMANDS:
-        return M.MAV_MISSION_UNSUPPORTED, f"item {item.seq}: command {item.command} not supported"
-    if item.command in NAV_COMMANDS and item.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-        if item.frame not in GLOBAL_FRAMES:
-            return M.MAV_MISSION_UNSUPPORTED_FRAME, f"item {item.seq}: frame {item.frame} not supported"
-        lat, lon = item.lat_deg, item.lon_deg
-        needs_position = item.command not in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND)
-        if not -90 <= lat <= 90 or (needs_position and item.x == 0 and item.y == 0):
-            return M.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: latitude {lat:g} out of range"
-        if not -180 <= lon <= 180:
-            return M.MAV_MISSION_INVALID_PARAM6_Y, f"item {item.seq}: longitude {lon:g} out of range"
-        if not math.isfinite(item.z) or not -1000 <= item.z <= 20000:
-            return M.MAV_MISSION_INVALID_PARAM7, f"item {item.seq}: altitude {item.z:g} out of range"
-    if item.command == M.MAV_CMD_DO_JUMP:
-        target = int(item.param1)
-        if not 0 <= target < count or target == item.seq:
-            return M.MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: DO_JUMP to {target}, no such item"
-    if item.command == M.MAV_CMD_DO_CHANGE_SPEED and (not math.isfinite(item.param2) or item.param2 > 50):
-        return M.MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {item.param2:g} m/s"
-    if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) and not (item.param1 >= 0):
-        return M.MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: hold time {item.param1:g} s"
-    return None
+    """Why an uploaded item cannot be flown: (MAV_MISSION_RESULT, reason), or None if it can (quadsitl.mission_items
+    has the check; the files the ground tools read are held to the same one)."""
+    problem = mission_items.item_problem(item, item.seq, count)
+    return None if problem is None else (problem.result, f"item {item.seq}: {problem.text}")
 
 
 class MissionRunner:

@@ -20,7 +20,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl.geodesy import GeoPoint, LocalFrame
-from quadsitl.mission_items import MissionItem
+from quadsitl.mission_items import POSITION_COMMANDS, RELATIVE_FRAMES, MissionItem
 from tools.scenario import Scenario
 from quadsitl.rotations import quat_to_euler_deg
 
@@ -33,10 +33,7 @@ CRASH_TILT_DEG = 60.0  # at rest tilted beyond this: on its side or upside down
 # The autopilot accepts a waypoint when its *estimate* is within the radius; the truth may be off by the estimation
 # error (GPS-grade, tens of centimetres), so the truth's closest approach may exceed the radius by this much.
 WAYPOINT_TOLERANCE_M = 1.0
-POSITION_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_LOITER_TIME,
-                     M.MAV_CMD_NAV_LOITER_UNLIM)
 WAYPOINT_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LOITER_UNLIM)
-RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 @dataclass
