@@ -1,11 +1,14 @@
-"""Failsafes: loss of the GCS heartbeat, low and critical battery, geofence breach, loss of the offboard stream and of
-the sticks. Each has a parameter-selected action (0 warn, 1 hold, 2 return, 3 land) and a STATUSTEXT.
+"""Failsafes: loss of the GCS heartbeat, low and critical battery, geofence breach, loss of the position estimate, of
+the offboard stream and of the sticks. Each has an action (`Action`: 0 warn, 1 hold, 2 return, 3 land; the *_ACT
+parameters choose it) and a STATUSTEXT when it starts ("Failsafe: Battery low (14%), returning") and, unless it
+latches, when it ends ("Geofence: back inside").
 
 The link checks count wall time (peers live in wall time); battery and fence are judged on the sim clock.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from typing import Callable
@@ -16,15 +19,69 @@ from autopilot.modes import STICK_MODES, LandedState, Mode
 from quadsitl.mission_items import MissionItem
 
 M = mavlink
-WARN, HOLD, RETURN, LAND = 0, 1, 2, 3
 STICK_LOSS_S = 1.0
 CHECK_PERIOD_US = 10_000  # 100 Hz of sim time, as PX4's commander checks (COMMANDER_MONITORING_INTERVAL)
+
+
+class Action(enum.IntEnum):
+    """What a failsafe does: the values of NAV_DLL_ACT, COM_LOW_BAT_ACT, GF_ACTION and COM_OBL_RC_ACT."""
+
+    WARN = 0
+    HOLD = 1
+    RETURN = 2
+    LAND = 3
+
+    @property
+    def verb(self) -> str:
+        """As the announcement says it: "Failsafe: ..., returning"."""
+        return ("warning only", "holding", "returning", "landing")[self]
+
+
+class Failsafe(enum.StrEnum):
+    """The failsafes, by the names they are reported under (the log's `failsafe`, a scenario's expectation)."""
+
+    GCS = "gcs"
+    BATTERY_LOW = "battery_low"
+    BATTERY_CRITICAL = "battery_critical"
+    GEOFENCE = "geofence"
+    POSITION = "position"
+    OFFBOARD = "offboard"
+    STICKS = "sticks"
+
+    @property
+    def started(self) -> str:
+        """What the announcement of its start begins with, after "Failsafe: "."""
+        return _STARTED[self]
+
+    @property
+    def ended(self) -> str | None:
+        """What is said when it ends (None: it latches until disarmed)."""
+        return _ENDED.get(self)
+
+
+_STARTED = {Failsafe.GCS: "GCS connection lost", Failsafe.BATTERY_CRITICAL: "Battery critical",
+            Failsafe.BATTERY_LOW: "Battery low", Failsafe.GEOFENCE: "Geofence breached",
+            Failsafe.POSITION: "Position estimate lost", Failsafe.OFFBOARD: "Offboard setpoints lost",
+            Failsafe.STICKS: "Manual control lost"}
+_ENDED = {Failsafe.GCS: "GCS connection regained", Failsafe.GEOFENCE: "Geofence: back inside",
+          Failsafe.POSITION: "Position estimate regained", Failsafe.OFFBOARD: "Offboard setpoints regained",
+          Failsafe.STICKS: "Manual control regained"}
+
+
+def announcement(kind: Failsafe, detail: str, action: Action) -> str:
+    """The STATUSTEXT of a failsafe that starts: "Failsafe: Battery low (14%), returning"."""
+    return f"Failsafe: {kind.started}{detail}, {action.verb}"
+
+
+def failsafe_of(text: str) -> Failsafe | None:
+    """The failsafe a STATUSTEXT announces the start of, or None."""
+    return next((kind for kind in Failsafe if text.startswith(f"Failsafe: {kind.started}")), None)
 
 
 class Failsafes:
     def __init__(self, autopilot):
         self.ap = autopilot
-        self.active: set[str] = set()
+        self.active: set[Failsafe] = set()
         self.fence_items: list[MissionItem] = []
         self._fence_local = None  # the fence in local NED, built once the origin is known
         self.fence_breached = False
@@ -57,53 +114,53 @@ class Failsafes:
         gcs = self.ap.gcs
         if gcs is not None and gcs.last_gcs_heartbeat_wall is not None:
             lost = now - gcs.last_gcs_heartbeat_wall > p["COM_DL_LOSS_T"]
-            self._check("gcs", lost, int(p["NAV_DLL_ACT"]),
-                        lambda: f"GCS connection lost for {p['COM_DL_LOSS_T']:g} s")
+            self._check(Failsafe.GCS, lost, Action(int(p["NAV_DLL_ACT"])),
+                        lambda: f" for {p['COM_DL_LOSS_T']:g} s")
         battery = c.battery
         if battery.known:
-            self._check("battery_critical", battery.remaining < p["BAT_CRIT_THR"], LAND,
-                        lambda: f"Battery critical ({battery.remaining:.0%})", latch=True)
-            if "battery_critical" not in self.active:
-                self._check("battery_low", battery.remaining < p["BAT_LOW_THR"], int(p["COM_LOW_BAT_ACT"]),
-                            lambda: f"Battery low ({battery.remaining:.0%})", latch=True)
+            self._check(Failsafe.BATTERY_CRITICAL, battery.remaining < p["BAT_CRIT_THR"], Action.LAND,
+                        lambda: f" ({battery.remaining:.0%})")
+            if Failsafe.BATTERY_CRITICAL not in self.active:
+                self._check(Failsafe.BATTERY_LOW, battery.remaining < p["BAT_LOW_THR"],
+                            Action(int(p["COM_LOW_BAT_ACT"])), lambda: f" ({battery.remaining:.0%})")
         breach = self._fence_breach()
         self.fence_breached = breach is not None
-        self._check("geofence", breach is not None, int(p["GF_ACTION"]), lambda: f"Geofence breached: {breach}")
+        self._check(Failsafe.GEOFENCE, breach is not None, Action(int(p["GF_ACTION"])), lambda: f": {breach}")
         lost = c.mode.needs_position and not c.est.position_ok and c.mode != Mode.LAND
-        self._check("position", lost, LAND, lambda: "Position estimate lost")
+        self._check(Failsafe.POSITION, lost, Action.LAND, lambda: "")
         if c.mode == Mode.OFFBOARD:
             stale = c.offboard_setpoint is None or now - c.offboard_wall > p["COM_OF_LOSS_T"]
-            self._check("offboard", stale, int(p["COM_OBL_RC_ACT"]) or HOLD, lambda: "Offboard setpoints lost")
+            # without setpoints the vehicle cannot fly on: "warn" holds
+            action = Action(int(p["COM_OBL_RC_ACT"])) or Action.HOLD
+            self._check(Failsafe.OFFBOARD, stale, action, lambda: "")
         if c.mode in STICK_MODES:
             stale = now - c.sticks.time_wall > STICK_LOSS_S
-            self._check("sticks", stale, HOLD if c.est.position_ok else LAND, lambda: "Manual control lost")
+            self._check(Failsafe.STICKS, stale, Action.HOLD if c.est.position_ok else Action.LAND, lambda: "")
 
-    def _check(self, name: str, bad: bool, action: int, text: Callable[[], str], latch: bool = False) -> None:
-        """Start or end one failsafe; `text` is only formatted when one starts or ends (this runs every frame, and
-        nearly always nothing changes)."""
+    def _check(self, kind: Failsafe, bad: bool, action: Action, detail: Callable[[], str]) -> None:
+        """Start or end one failsafe; `detail` (what follows the start text) is only formatted when one starts (this
+        runs every frame, and nearly always nothing changes)."""
         if not bad:
-            if name in self.active and not latch:
-                self.active.discard(name)
-                self.c.say(f"{text().split(':')[0].replace('lost', 'regained')}")
-                if not self.active:
-                    self.c.failsafe = None
+            if kind in self.active and kind.ended is not None:
+                self.active.discard(kind)
+                self.c.say(kind.ended)
+                if self.c.failsafe == kind.value:  # another one may still be active
+                    self.c.failsafe = next((k.value for k in Failsafe if k in self.active), None)
             return
-        if name in self.active:
+        if kind in self.active:
             return
-        text = text()
-        self.active.add(name)
-        self.c.failsafe = name
-        names = {WARN: "warning only", HOLD: "holding", RETURN: "returning", LAND: "landing"}
-        self.c.say(f"Failsafe: {text}, {names.get(action, 'warning only')}", M.MAV_SEVERITY_CRITICAL)
-        self.apply(action, name)
+        self.active.add(kind)
+        self.c.failsafe = kind.value
+        self.c.say(announcement(kind, detail(), action), M.MAV_SEVERITY_CRITICAL)
+        self.apply(action, kind.value)
 
-    def apply(self, action: int, reason: str) -> None:
+    def apply(self, action: Action, reason: str) -> None:
         c = self.c
-        if action == HOLD and c.est.position_ok:
+        if action == Action.HOLD and c.est.position_ok:
             c.set_mode(Mode.LOITER, reason)
-        elif action == RETURN and c.home is not None and c.est.position_ok:
+        elif action == Action.RETURN and c.home is not None and c.est.position_ok:
             c.set_mode(Mode.RTL, reason)
-        elif action in (HOLD, RETURN, LAND):  # without a position estimate, landing is all that is left
+        elif action != Action.WARN:  # without a position estimate, landing is all that is left
             c.set_mode(Mode.LAND, reason)
 
     # --- geofence -----------------------------------------------------------------------------------------------

@@ -248,6 +248,26 @@ def test_failsafe_texts_map_to_the_autopilots_names():
     assert failsafe_name("Mode RTL: gcs") is None
 
 
+def test_each_failsafe_ends_in_words_of_its_own():
+    """A failsafe that ends says so in words that announce nothing (an ended geofence breach used to say "Geofence
+    breached" again); the battery failsafes latch and say nothing."""
+    from autopilot.failsafe import Action, Failsafe, announcement, failsafe_of
+    from tools.simulation import failsafe_name
+
+    assert Failsafe.GEOFENCE.ended == "Geofence: back inside"
+    assert Failsafe.GCS.ended == "GCS connection regained"
+    assert Failsafe.BATTERY_LOW.ended is None and Failsafe.BATTERY_CRITICAL.ended is None
+    for kind in Failsafe:
+        for action in Action:
+            text = announcement(kind, "", action)
+            assert failsafe_of(text) is kind and text.endswith(f", {action.verb}")
+        if kind.ended is not None:
+            assert failsafe_name(kind.ended) is None and failsafe_of(kind.ended) is None
+            assert "lost" not in kind.ended and "breached" not in kind.ended and "critical" not in kind.ended
+    assert [a.verb for a in Action] == ["warning only", "holding", "returning", "landing"]
+    assert Action(2) is Action.RETURN  # GF_ACTION = 2
+
+
 def test_lean_truth_decoder_agrees_with_pymavlink():
     """The Simulation decodes the 500/s truth datagrams with struct; pymavlink's parser is the reference."""
     import socket

@@ -115,6 +115,9 @@ def test_geofence_breach(sim):
     farthest = _max_distance_from_home(sim)
     assert 30.0 < farthest < 40.0, f"went {farthest:.1f} m from home with a 30 m fence"
     assert sim.horizontal_distance(0.0, 0.0) < 1.5
+    # back inside on the way home: said once, in words that announce no second breach
+    assert sum("Geofence breached" in t for t in sim.statustexts) == 1, sim.statustexts
+    assert "Geofence: back inside" in sim.statustexts
 
 
 @pytest.mark.sim(seed=2, gusts=[Gust(start_s=20.0, duration_s=4.0, velocity_ned=(0.0, 8.0, 0.0), ramp_s=0.5)])

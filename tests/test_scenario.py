@@ -248,10 +248,15 @@ def test_not_toml_and_missing_file(folder):
         load_scenario(folder / "none.toml")
 
 
-def test_failsafe_names_are_the_autopilots():
-    """A scenario can only expect a failsafe the autopilot raises under that name."""
-    source = (Path(__file__).parent.parent / "autopilot" / "failsafe.py").read_text()
-    assert set(re.findall(r'self\._check\("(\w+)"', source)) == set(FAILSAFES)
+def test_a_scenario_expects_each_failsafe_by_the_name_the_autopilot_reports(folder):
+    """Each failsafe's start, as the autopilot announces it, gives the name a scenario expects it by."""
+    from autopilot.failsafe import Action, Failsafe, announcement
+    from tools.simulation import failsafe_name
+
+    for kind in Failsafe:
+        expected = load_scenario(scenario_file(folder, f'[expect]\noutcome = "failsafe"\nfailsafe = "{kind}"\n'))
+        assert failsafe_name(announcement(kind, " (detail: 12%)", Action.RETURN)) == expected.expect.failsafe
+    assert len(FAILSAFES) == len(set(FAILSAFES)) == 7
 
 
 def test_check_names_cover_every_check():

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.failsafe import Failsafe
 from autopilot.params import ParamError, Params
 from quadsitl.errors import UserError
 from quadsitl.geodesy import GeoPoint
@@ -20,8 +21,8 @@ from sitl.airframe import Airframe, load_airframe
 from sitl.wind import Gust
 
 OUTCOMES = ("pass", "failsafe", "fail", "crash")
-# The failsafes the autopilot raises, by the names it reports them (autopilot/failsafe.py); a scenario may expect one.
-FAILSAFES = ("gcs", "battery_low", "battery_critical", "geofence", "position", "offboard", "sticks")
+# The failsafes the autopilot raises, by the names it reports them; a scenario may expect one.
+FAILSAFES = tuple(kind.value for kind in Failsafe)
 # The checks a run is judged by, in report order.
 CHECK_NAMES = ("waypoints", "cross_track", "altitude", "landing", "battery", "failsafe", "tilt", "time")
 FAULT_KINDS = ("motor_failure", "gps_loss", "battery_sag", "gcs_link_loss")

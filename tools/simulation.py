@@ -35,6 +35,7 @@ from typing import Callable
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.failsafe import failsafe_of
 from autopilot.modes import Mode
 from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
 from quadsitl.mavlink import UdpLink
@@ -51,11 +52,6 @@ GCS_HEARTBEAT_PERIOD_S = 0.5  # wall: twice QGroundControl's rate, so COM_DL_LOS
 TRUTH_LAYOUTS = {M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: struct.Struct("<I6f"),  # time_boot_ms, x y z, vx vy vz
                  M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: struct.Struct("<Q4f")}  # time_usec, attitude quaternion
 RECEIVE_BUFFER = 1 << 23  # bytes: a few seconds of truth and telemetry if this process falls behind for a moment
-# STATUSTEXT "Failsafe: <what>, <action>" → the failsafe's name in autopilot/failsafe.py
-FAILSAFE_TEXTS = (("GCS connection lost", "gcs"), ("Battery critical", "battery_critical"),
-                  ("Battery low", "battery_low"), ("Geofence breached", "geofence"),
-                  ("Position estimate lost", "position"), ("Offboard setpoints lost", "offboard"),
-                  ("Manual control lost", "sticks"))
 
 
 class SimulationTimeout(AssertionError):
@@ -110,10 +106,8 @@ def failsafe_name(text: str) -> str | None:
     """The failsafe a STATUSTEXT announces ("Failsafe: Battery low (14%), returning" → "battery_low"), or None."""
     if not text.startswith("Failsafe:"):
         return None
-    for fragment, name in FAILSAFE_TEXTS:
-        if fragment in text:
-            return name
-    return "unknown"
+    kind = failsafe_of(text)
+    return kind.value if kind is not None else "unknown"
 
 
 @dataclass
