@@ -7,6 +7,7 @@ if not, why (the GCS turns that into COMMAND_ACK and STATUSTEXT).
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -14,7 +15,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import flight_tasks as tasks
-from autopilot.control.cascade import NAN, yaw_of
+from autopilot.control.cascade import NAN, TrajectorySetpoint, yaw_of
 from autopilot.modes import STICK_MODES, LandedState, Mode
 from autopilot.params import Params
 
@@ -38,6 +39,26 @@ class Result:
 
 
 OK = Result()
+
+
+class Output(enum.Enum):
+    """What the motors do this frame."""
+
+    OFF = "off"  # disarmed: stopped
+    IDLE = "idle"  # armed on the ground, no mode asking to fly yet: spinning at idle
+    FLY = "fly"  # the controller flies the setpoint
+
+
+@dataclass(frozen=True)
+class Demand:
+    """The commander's answer for one frame: motors off, idle, or a setpoint for the controller to fly."""
+
+    output: Output
+    setpoint: TrajectorySetpoint | None = None  # with Output.FLY
+
+
+MOTORS_OFF = Demand(Output.OFF)
+MOTORS_IDLE = Demand(Output.IDLE)
 FLYING_MODES = (Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD, *STICK_MODES)  # modes that take off from the ground
 
 
@@ -302,15 +323,15 @@ class Commander:
         elif isinstance(task, tasks.ReturnToLaunch):
             self.set_mode(Mode.LAND, "over home")
 
-    def update(self, t_us: int):
-        """Advance the flight logic to t_us; returns the controller's setpoint, 'idle' or None (motors off)."""
+    def update(self, t_us: int) -> Demand:
+        """Advance the flight logic to t_us; what the motors do this frame (off, idle, or fly a setpoint)."""
         self.now_us = t_us
         est, p = self.est, self.params
         if not self.armed:
             self.landed = LandedState.ON_GROUND
             if self.home is None and est.position_ok:
                 self.home = tuple(est.position)  # a first home as soon as we know where we are (PX4 does too)
-            return None
+            return MOTORS_OFF
         # idle on the ground until a mode asks to fly
         if self.landed == LandedState.ON_GROUND:
             stick_mode = self.mode in STICK_MODES
@@ -322,19 +343,19 @@ class Commander:
                 since = self.landed_at_us if self.took_off and self.landed_at_us is not None else self.armed_at_us
                 if disarm_after >= 0 and t_us - since > disarm_after * 1e6:
                     self.disarm(reason="landed" if self.took_off else "idle on the ground")
-                    return None
+                    return MOTORS_OFF
                 self.controller.reset()
-                return "idle"
+                return MOTORS_IDLE
             self.landed = LandedState.TAKEOFF
             self.task = None
         if self.task is None:
             self.task = self._task_for_mode()
-        sp = self.task.setpoint(est, t_us) if isinstance(self.task, tasks.FlightTask) else self.task(est, t_us)
+        sp = self.task.setpoint(est, t_us)
         if getattr(self.task, "done", False):
             finished = self.task
             self._next_after(finished)
         self._update_landed_state(t_us)
-        return sp
+        return Demand(Output.FLY, sp)
 
     def _update_landed_state(self, t_us: int) -> None:
         st = self.controller.status

@@ -10,6 +10,7 @@ import argparse
 import sys
 import time
 
+from autopilot.commander import Output
 from quadsitl import options
 from quadsitl.mavlink import idle_step
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
@@ -211,14 +212,14 @@ class Autopilot:
         self.estimator.on_sensor(msg)
         if self.script is not None:
             self.script.update(self.commander, t)
-        setpoint = self.commander.update(t)
-        if setpoint is None:
-            motors = [0.0] * self.n
-            self.controller.status.motors = motors
-        elif setpoint == "idle":
+        demand = self.commander.update(t)
+        if demand.output is Output.FLY:
+            motors = self.controller.update(self.estimator.estimate, demand.setpoint, dt)
+        elif demand.output is Output.IDLE:
             motors = self.controller.idle()
         else:
-            motors = self.controller.update(self.estimator.estimate, setpoint, dt)
+            motors = [0.0] * self.n
+            self.controller.status.motors = motors
         self.send_actuators(t, motors)  # first: the plant waits for this; the rest overlaps with its work
         self.frames += 1
         self.failsafes.update(t)

@@ -1,0 +1,49 @@
+"""The commander's answer for a frame is one typed result: motors off (disarmed), idle (armed on the ground, no mode
+asking to fly), or a setpoint to fly."""
+
+import pytest
+
+from autopilot.commander import MOTORS_IDLE, MOTORS_OFF, Commander, Demand, Output
+from autopilot.control.cascade import FlightController, TrajectorySetpoint
+from autopilot.estimator import TruthEstimator
+from autopilot.modes import LandedState, Mode
+from autopilot.params import Params
+from sitl.airframe import load_airframe
+
+FRAME_US = 4000
+
+
+@pytest.fixture
+def commander():
+    params = Params()
+    estimator = TruthEstimator()
+    est = estimator.estimate
+    est.imu_ok = est.attitude_ok = est.baro_ok = est.gps_ok = est.position_ok = True
+    est.gps_fix, est.position = 3, [0.0, 0.0, -0.1]  # on the ground, 0.1 m above the origin
+    return Commander(params, FlightController(params, load_airframe("default")), estimator)
+
+
+def test_disarmed_the_motors_are_off(commander):
+    assert commander.update(0) is MOTORS_OFF
+    assert MOTORS_OFF.output is Output.OFF and MOTORS_OFF.setpoint is None
+    assert commander.home == (0.0, 0.0, -0.1)  # a first home once the position is known
+
+
+def test_armed_on_the_ground_idles_until_a_mode_flies_then_times_out(commander):
+    commander.update(0)
+    assert commander.arm().ok
+    assert commander.update(FRAME_US) is MOTORS_IDLE  # LOITER on the ground: nothing asks to fly
+    assert commander.takeoff(5.0).ok and commander.mode == Mode.TAKEOFF
+    demand = commander.update(2 * FRAME_US)
+    assert demand.output is Output.FLY and isinstance(demand.setpoint, TrajectorySetpoint)
+    assert demand.setpoint.position[2] == pytest.approx(-0.1 - 5.0)  # 5 m above home, NED
+    assert commander.landed == LandedState.TAKEOFF
+
+
+def test_idle_on_the_ground_disarms_after_com_disarm_prflt(commander):
+    commander.update(0)
+    commander.arm()
+    limit_us = int(commander.params["COM_DISARM_PRFLT"] * 1e6)
+    assert commander.update(limit_us) is MOTORS_IDLE
+    assert commander.update(limit_us + FRAME_US) == Demand(Output.OFF)
+    assert not commander.armed
