@@ -4,6 +4,7 @@ broken files are one line and exit 2; the same seed gives the same report. Plus 
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -268,30 +269,37 @@ def test_each_failsafe_ends_in_words_of_its_own():
     assert Action(2) is Action.RETURN  # GF_ACTION = 2
 
 
-def test_lean_truth_decoder_agrees_with_pymavlink():
-    """The Simulation decodes the 500/s truth datagrams with struct; pymavlink's parser is the reference."""
+def test_truth_stream_decodes_checked_frames_and_drops_corrupt_ones():
+    """The plant's truth datagrams, decoded by the shared link (pymavlink's parser or its CRC-checked fast path): the
+    values pymavlink packed, zero-trimmed payloads included; a frame with a flipped bit is counted, not taken."""
     import socket
 
     from pymavlink.dialects.v20 import common as mavlink
 
     from quadsitl.mavlink import codec
-    from tools.simulation import _truth_messages
+    from tools.simulation import TruthSample
+    from tools.simulation.truth import TruthStream
 
-    messages = [mavlink.MAVLink_local_position_ned_message(12344, 1.5, -2.25, -10.125, 0.5, -0.25, 3.0),
-                mavlink.MAVLink_hil_state_quaternion_message(12_344_000, [0.9, 0.1, -0.2, 0.3], 0.1, 0.2, 0.3, 1, 2, 3,
-                                                             4, 5, 6, 7, 8, 9, 10, 11),
-                mavlink.MAVLink_hil_state_quaternion_message(4000, [1.0, 0.0, 0.0, 0.0], *[0] * 14)]  # zeros: trimmed
+    stream = TruthStream()
+    port = stream.open(255)
     pack = codec(1, 51)
-    rx, tx = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
-    rx.setblocking(False)
-    for m in messages:
-        tx.send(m.pack(pack))
-    decoded = list(_truth_messages(rx))
-    reference = [codec(255, 1).parse_buffer(m.pack(codec(1, 51))) for m in messages]
-    assert [d[0] for d in decoded] == [32, 115, 115]
-    ref = reference[0][0]
-    assert decoded[0][1] == (ref.time_boot_ms, ref.x, ref.y, ref.z, ref.vx, ref.vy, ref.vz)
-    for d, r in zip(decoded[1:], reference[1:]):
-        assert d[1] == (r[0].time_usec, *r[0].attitude_quaternion)
-    rx.close()
-    tx.close()
+    frames = [mavlink.MAVLink_local_position_ned_message(12344, 1.5, -2.25, -10.125, 0.5, -0.25, 3.0).pack(pack),
+              mavlink.MAVLink_hil_state_quaternion_message(12_344_000, [0.9, 0.1, -0.2, 0.3], 0.1, 0.2, 0.3, 1, 2, 3,
+                                                           4, 5, 6, 7, 8, 9, 10, 11).pack(pack),
+              mavlink.MAVLink_local_position_ned_message(12352, 0, 0, 0, 0, 0, 0).pack(pack)]  # zeros: trimmed
+    corrupt = bytearray(mavlink.MAVLink_local_position_ned_message(12348, 9, 9, 9, 9, 9, 9).pack(pack))
+    corrupt[12] ^= 0x04  # a bit of x flipped on the way: the CRC no longer holds
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        for frame in (frames[0], frames[1], bytes(corrupt), frames[2]):
+            tx.sendto(frame, ("127.0.0.1", port))
+        stream.wait(1.0)
+        deadline = time.monotonic() + 2.0
+        while len(stream.samples) + len(stream.attitude) + stream.bad < 4 and time.monotonic() < deadline:
+            stream.take()
+            time.sleep(0.01)
+    stream.close()
+    assert stream.samples == [TruthSample(12.344, 1.5, -2.25, -10.125, 0.5, -0.25, 3.0),
+                              TruthSample(12.352, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+    assert stream.attitude == [(12.344, tuple(np.float32(v).item() for v in (0.9, 0.1, -0.2, 0.3)))]
+    assert stream.bad == 1 and stream.sim_time == 12.352
+    assert stream.gaps == 1  # 12344 → 12352 ms: the 12348 sample (the corrupt one) is missing
