@@ -3,6 +3,7 @@ one line naming file, key and problem."""
 
 import re
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from quadsitl.errors import UserError
 from quadsitl.geodesy import GeoPoint
 from sitl.wind import Gust
 from tools.scenario import (CHECK_NAMES, FAILSAFES, BatterySag, Checks, Expectation, GcsLinkLoss, GpsLoss, MotorFailure,
-                            Scenario, Sensors, Wind, default_scenario, load_scenario)
+                            Sensors, Wind, default_scenario, load_scenario)
 
 EXAMPLES = Path(__file__).parent.parent / "examples"
 SQUARE_PLAN = EXAMPLES / "square.plan"
@@ -263,4 +264,12 @@ def test_check_names_cover_every_check():
     assert set(Checks().enabled()) | {"time"} == set(CHECK_NAMES)
     every = Checks(max_total_time_s=100.0)
     assert every.enabled() == CHECK_NAMES
-    assert isinstance(default_scenario(), Scenario)
+
+
+
+def test_the_default_scenario_is_an_empty_scenario_file(folder):
+    """`mission run FILE` without a scenario flies what an empty scenario file gives: every default, the same."""
+    empty = load_scenario(scenario_file(folder, "", "square.toml"))
+    default = default_scenario(folder / "square.plan")
+    assert default.name == empty.name == "square"
+    assert replace(default, path=empty.path, text=empty.text, mission_path=empty.mission_path) == empty

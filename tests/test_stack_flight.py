@@ -72,7 +72,11 @@ def test_real_time_mode_reports_its_realtime_factor(tmp_path):
     assert figures["sim_s"] == pytest.approx(4.0, abs=0.01)
     # paced to the wall clock: never ahead of it (how close it keeps up is `quadsitl bench stack`'s figure)
     assert figures["wall_s"] >= 4.0 * 0.99
-    assert figures["realtime_factor"] > 0 and figures["lateness_p99_ms"] >= 0
+    assert figures["frames"] == round(figures["sim_s"] / 0.004)  # every 4 ms frame stepped, none twice
+    # kept up: at most the wall clock's pace (+ the clock reads' jitter), and at most a few frames late for most frames
+    assert 0.5 < figures["realtime_factor"] <= 1.01
+    assert figures["lateness_p50_ms"] <= figures["lateness_p99_ms"] <= figures["lateness_max_ms"]
+    assert figures["lateness_p50_ms"] < 20.0, figures
 
 
 @pytest.mark.parametrize("airframe", ["hossain2010", "idrissi2020"])
