@@ -70,8 +70,8 @@ def test_hostile_values_in_any_field_are_refused_naming_the_field_never_raised(c
 
 
 def test_the_values_the_issue_found_are_refused_with_the_field():
-    """DO_JUMP param1 NaN crashed the autopilot (int(nan)); an altitude of 3e38 m, a latitude beyond ±90° and a speed of
-    1.4e-45 m/s were taken."""
+    """DO_JUMP param1 NaN crashed the autopilot (int(nan)); an altitude of 3e38 m, a latitude beyond ±90° and a speed
+    of 1.4e-45 m/s were taken."""
     jump = MissionItem(M.MAV_CMD_DO_JUMP, M.MAV_FRAME_MISSION, param1=math.nan, param2=1.0, seq=2)
     assert mission.item_problem(jump, 3) == (M.MAV_MISSION_INVALID_PARAM1,
                                              "item 2: param1 (DO_JUMP target) must be an item number, got nan")
