@@ -1,7 +1,8 @@
 """`quadsitl log info|export LOG.mcap...`: what a flight log holds, and the log as CSV files or a MAVLink tlog.
 
 Give one file or a run's files (its plant and autopilot logs): they are read as one time-ordered stream.
-Truncated files (a killed run) are read up to where they end, with a warning saying how much was recovered.
+Truncated files (a killed run) are read up to where they end, damaged chunks are skipped, with a warning per file saying
+how much was skipped and recovered; when not one message can be read the command fails (exit 2).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from pathlib import Path
 
 from quadsitl.errors import UserError
 
+DEFAULT_TLOG_LINK = "gcs"
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", required=True, parser_class=type(p))
@@ -30,7 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     export.add_argument("--csv", metavar="DIR", help="write one CSV per channel into DIR (created if needed)")
     export.add_argument("--tlog", metavar="FILE", help="write the MAVLink messages as a telemetry log (.tlog)")
     export.add_argument("--link", action="append", default=[], metavar="NAME",
-                        help="--tlog: only this link (hil, gcs, api, ...; repeatable; default every link)")
+                        help=f"--tlog: this link's traffic, both directions (hil, gcs, api, ...; repeatable; default "
+                             f"{DEFAULT_TLOG_LINK}: a ground station's view, each message once)")
 
 
 # --- info ---------------------------------------------------------------------------------------------------------
@@ -172,10 +176,14 @@ def export_csv(logs, directory: Path) -> dict[str, int]:
 
 
 def export_tlog(logs, path: Path, links: list[str]) -> Counter:
-    """A MAVLink telemetry log: per message an 8-byte big-endian µs timestamp (UTC), then the raw frame."""
+    """A MAVLink telemetry log of the given links: per message an 8-byte big-endian µs timestamp (UTC), the raw frame.
+
+    A link that is not in the log is a UserError naming the links that are (the file is not left behind).
+    """
     meta = logs.metadata()
     epoch_us = _epoch_us(meta.get("started_utc", ""))
     counts: Counter = Counter()
+    present: set[str] = set()
     try:
         f = open(path, "wb")
     except OSError as exc:
@@ -183,10 +191,17 @@ def export_tlog(logs, path: Path, links: list[str]) -> Counter:
     with f:
         for rec in logs.records():
             parts = rec.topic.split("/")
-            if len(parts) != 5 or parts[1] != "mavlink" or (links and parts[2] not in links):
+            if len(parts) != 5 or parts[1] != "mavlink":
                 continue
-            f.write(struct.pack(">Q", epoch_us + rec.t_us) + rec.decode().raw_frame)
-            counts[parts[4]] += 1
+            present.add(parts[2])
+            if parts[2] in links:
+                f.write(struct.pack(">Q", epoch_us + rec.t_us) + rec.decode().raw_frame)
+                counts[parts[4]] += 1
+    missing = [link for link in links if link not in present]
+    if missing:
+        path.unlink(missing_ok=True)
+        has = ", ".join(sorted(present)) or "no MAVLink traffic"
+        raise UserError(f"--link {missing[0]}: no such link in the log (it has: {has})")
     return counts
 
 
@@ -204,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
     from quadsitl.log.reader import FlightLogs
 
     logs = FlightLogs(args.logs)
+    logs.require_messages()
     if args.action == "info":
         summary = summarize(logs)
         if args.json:
@@ -217,10 +233,10 @@ def run(args: argparse.Namespace) -> int:
             counts = export_csv(logs, Path(args.csv))
             print(f"quadsitl log export: {len(counts)} CSV files, {sum(counts.values())} rows in {args.csv}")
         if args.tlog:
-            counts = export_tlog(logs, Path(args.tlog), args.link)
+            links = args.link or [DEFAULT_TLOG_LINK]
+            counts = export_tlog(logs, Path(args.tlog), links)
             if not counts:
-                raise UserError("log export --tlog: no MAVLink messages" + (f" on link(s) {', '.join(args.link)}"
-                                                                            if args.link else "") + " in the log")
+                raise UserError(f"log export --tlog: no MAVLink messages on link(s) {', '.join(links)} in the log")
             print(f"quadsitl log export: {sum(counts.values())} MAVLink messages in {args.tlog}")
     for problem in logs.problems():
         print(f"quadsitl log: warning: {problem}", file=sys.stderr)

@@ -80,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--to {args.end:g} must be after --from {args.start:g}")
     if not args.mavlink and not live.wants_view(args):
         raise UserError("nothing to replay to: give --rerun, --rerun-web, --rerun-save FILE.rrd and/or --mavlink URL")
+    logs.require_messages()  # nothing readable: exit 2 before a recording is started
     start_us = None if args.start is None else int(args.start * 1e6)
     end_us = None if args.end is None else int(args.end * 1e6)
     speed = args.speed
