@@ -1,69 +1,71 @@
-"""Earth's magnetic field from the IGRF-13 main-field coefficients (epoch 2020), truncated at degree 4.
+"""Earth's magnetic field from the World Magnetic Model (WMM, NOAA and BGS) for a date, through `pygeomag`.
 
-Both processes use it: the plant to make magnetometer readings, the autopilot to know the declination at home, as PX4
-does with its world magnetic model tables. Degree 4 gets declination within a few degrees of the full model at mid
-latitudes, which is what a heading reference needs; the field is held constant in time.
+Both processes use it: the plant to make magnetometer readings at home, for the simulation date (`quadsitl plant
+--date`, default today UTC), the autopilot to know the declination at its own first GPS fix, for its own UTC date, as
+PX4 looks it up in its world magnetic model tables. The model is the full degree-12 WMM with its secular variation:
+WMM2025 for 2025–2029, and the earlier 5-year models (WMM2020, WMM2015v2, WMM2010) for dates back to 2010, each used
+within its own life span (`pygeomag` picks the coefficient file by year). Accuracy is the model's own: NOAA's test
+values are met to 0.01° and 1 nT (tests/test_magfield.py).
+
+A call costs about 0.2 ms (a few ms the first time a model's coefficients load); the plant calls it once per run, at
+home, and each (place, date) is cached.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
+from functools import lru_cache
 
 import numpy as np
 
-EARTH_RADIUS_M = 6371200.0  # IGRF reference radius
-
-# Schmidt semi-normalised Gauss coefficients (nT), IGRF-13 for 2020.0: (n, m): (g, h)
-IGRF13_2020 = {
-    (1, 0): (-29404.8, 0.0), (1, 1): (-1450.9, 4652.5),
-    (2, 0): (-2499.6, 0.0), (2, 1): (2982.0, -2991.6), (2, 2): (1677.0, -734.6),
-    (3, 0): (1363.2, 0.0), (3, 1): (-2381.2, -82.1), (3, 2): (1236.2, 241.9), (3, 3): (525.7, -543.4),
-    (4, 0): (903.0, 0.0), (4, 1): (809.5, 281.9), (4, 2): (86.3, -158.4), (4, 3): (-309.4, 199.7),
-    (4, 4): (48.0, -349.7),
-}
-DEGREE = 4
+FIRST_DAY, LAST_DAY = _dt.date(2010, 1, 1), _dt.date(2029, 12, 31)  # the span of the WMM coefficient sets shipped
 
 
-def _schmidt_legendre(theta: float) -> tuple[np.ndarray, np.ndarray]:
-    """P[n, m](cos θ) Schmidt semi-normalised and dP/dθ, for n ≤ DEGREE."""
-    c, s = math.cos(theta), math.sin(theta)
-    p = np.zeros((DEGREE + 1, DEGREE + 1))
-    dp = np.zeros_like(p)
-    p[0, 0] = 1.0
-    for n in range(1, DEGREE + 1):
-        for m in range(n + 1):
-            if n == m:
-                k = 1.0 if n == 1 else math.sqrt((2 * n - 1) / (2 * n))
-                p[n, m] = k * s * p[n - 1, m - 1]
-                dp[n, m] = k * (s * dp[n - 1, m - 1] + c * p[n - 1, m - 1])
-            else:
-                k1 = (2 * n - 1) / math.sqrt(n * n - m * m)
-                k2 = math.sqrt(((n - 1) ** 2 - m * m) / (n * n - m * m)) if n > 1 else 0.0
-                prev2 = p[n - 2, m] if n >= 2 else 0.0
-                dprev2 = dp[n - 2, m] if n >= 2 else 0.0
-                p[n, m] = k1 * c * p[n - 1, m] - k2 * prev2
-                dp[n, m] = k1 * (c * dp[n - 1, m] - s * p[n - 1, m]) - k2 * dprev2
-    return p, dp
+def today_utc() -> _dt.date:
+    return _dt.datetime.now(_dt.timezone.utc).date()
 
 
-def field_ned_gauss(lat_deg: float, lon_deg: float, alt_m: float = 0.0) -> np.ndarray:
-    """Magnetic field (north, east, down) in gauss at a place (spherical-Earth approximation of the latitude)."""
-    theta = math.radians(90.0 - lat_deg)
-    theta = min(max(theta, 1e-6), math.pi - 1e-6)  # the poles: keep 1/sin θ finite
-    phi = math.radians(lon_deg)
-    ratio = EARTH_RADIUS_M / (EARTH_RADIUS_M + alt_m)
-    p, dp = _schmidt_legendre(theta)
-    b_r = b_theta = b_phi = 0.0
-    for (n, m), (g, h) in IGRF13_2020.items():
-        cm, sm = math.cos(m * phi), math.sin(m * phi)
-        f = ratio ** (n + 2)
-        b_r += (n + 1) * f * (g * cm + h * sm) * p[n, m]
-        b_theta -= f * (g * cm + h * sm) * dp[n, m]
-        b_phi += f * m * (g * sm - h * cm) * p[n, m] / math.sin(theta)
-    return np.array([-b_theta, b_phi, -b_r]) * 1e-5  # nT → gauss
+def check_date(day: _dt.date) -> _dt.date:
+    """The day if a World Magnetic Model covers it, else a ValueError that says which days are covered."""
+    if not FIRST_DAY <= day <= LAST_DAY:
+        raise ValueError(f"{day.isoformat()}: outside the World Magnetic Model's span ({FIRST_DAY.isoformat()} … "
+                         f"{LAST_DAY.isoformat()}, WMM2010 to WMM2025); give a date within it")
+    return day
 
 
-def declination_rad(lat_deg: float, lon_deg: float) -> float:
+def within_span(day: _dt.date) -> _dt.date:
+    """The day, or the nearest one the models cover: an autopilot's tables, fixed when it was built, never fail."""
+    return min(max(day, FIRST_DAY), LAST_DAY)
+
+
+def decimal_year(day: _dt.date) -> float:
+    """2026-07-02 → 2026.5: the date as the WMM takes it (the day's start)."""
+    start = _dt.date(day.year, 1, 1)
+    return day.year + (day - start).days / (_dt.date(day.year + 1, 1, 1) - start).days
+
+
+@lru_cache(maxsize=None)
+def _model(year: int):
+    from pygeomag import GeoMag
+
+    return GeoMag(base_year=year)
+
+
+@lru_cache(maxsize=256)
+def _field_nT(lat_deg: float, lon_deg: float, alt_m: float, day: _dt.date) -> tuple[float, float, float]:
+    check_date(day)
+    result = _model(day.year).calculate(glat=lat_deg, glon=lon_deg, alt=alt_m / 1000.0, time=decimal_year(day))
+    return result.x, result.y, result.z
+
+
+def field_ned_gauss(lat_deg: float, lon_deg: float, alt_m: float = 0.0, day: _dt.date | None = None) -> np.ndarray:
+    """The main field (north, east, down) in gauss at a place (geodetic, altitude above sea level) on a day (default
+    today UTC)."""
+    return np.array(_field_nT(float(lat_deg), float(lon_deg), float(alt_m), day or today_utc())) * 1e-5  # nT → G
+
+
+def declination_rad(lat_deg: float, lon_deg: float, alt_m: float = 0.0, day: _dt.date | None = None) -> float:
     """Angle from true north to magnetic north, positive east."""
-    b = field_ned_gauss(lat_deg, lon_deg)
-    return math.atan2(b[1], b[0])
+    north, east, _ = _field_nT(float(lat_deg), float(lon_deg), float(alt_m), day or today_utc())
+    return math.atan2(east, north)

@@ -60,6 +60,22 @@ def home_value(text: str) -> GeoPoint:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def date_value(text: str):
+    """--date YYYY-MM-DD: a day the World Magnetic Model covers → datetime.date."""
+    import datetime as dt
+
+    from quadsitl.magfield import check_date
+
+    try:
+        day = dt.date.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a date YYYY-MM-DD, got {text!r}") from None
+    try:
+        return check_date(day)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def instance_value(text: str) -> int:
     try:
         value = int(text)

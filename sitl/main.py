@@ -16,6 +16,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     options.add_vehicle_arguments(p)
     options.add_timing_arguments(p)
     options.add_world_arguments(p)
+    p.add_argument("--date", type=options.date_value, default=None, metavar="YYYY-MM-DD",
+                   help="the simulation date, for the earth's magnetic field (World Magnetic Model; default today UTC)")
     p.add_argument("--port", type=int, default=None, help="UDP port to serve on (default 4560 + instance)")
     p.add_argument("--bind", default=HOST, help="address to bind (default 127.0.0.1)")
     p.add_argument("--autopilot", metavar="HOST:PORT", default=None,
@@ -82,7 +84,7 @@ def build_server(args: argparse.Namespace):
         plant = Plant(airframe, Environment(), rate_hz=args.physics_rate)
         sensors = FastSensorSuite(airframe.sensors, args.home, sensor_rng,
                                   noise=not args.no_noise and args.noise_scale > 0, where=f"{airframe.path}: sensors",
-                                  noise_scale=args.noise_scale)
+                                  noise_scale=args.noise_scale, date=args.date)
         lockstep = options.is_lockstep(args)
         config = HilConfig(
             host=args.bind, port=args.port or ports.simulator, sysid=ports.sysid,

@@ -3,7 +3,8 @@ accelerometer corrected by the barometer (vertical) and GPS (horizontal).
 
 - Attitude: Mahony's explicit complementary filter with gyro bias estimation. The accelerometer is compared with the
   specific force expected from the GPS-derived acceleration (as ArduPilot's DCM does), so manoeuvres do not pull the
-  horizon; the magnetometer corrects heading only, against the declination at home (IGRF, quadsitl.magfield).
+  horizon; the magnetometer corrects heading only, against the declination at the first GPS fix (World Magnetic Model
+  for the autopilot's own UTC date, quadsitl.magfield).
 - Position/velocity: per axis, the third-order complementary filter of ArduPilot's AP_InertialNav (gains 3/τ, 3/τ²,
   1/τ³), with delayed GPS compared against the position history at the time of the fix.
 Plain Python floats: the whole update is a few dozen microseconds at 250 Hz.
@@ -16,7 +17,7 @@ from collections import deque
 
 from autopilot.estimator.base import Estimator
 from quadsitl.geodesy import GeoPoint, LocalFrame
-from quadsitl.magfield import declination_rad
+from quadsitl.magfield import declination_rad, today_utc, within_span
 from quadsitl.atmosphere import altitude_from_pressure_m
 
 G = 9.80665
@@ -253,7 +254,8 @@ class ComplementaryEstimator(Estimator):
             # the local frame's origin: the first good fix, at the altitude the barometer was zeroed at
             est.origin = GeoPoint(lat, lon, alt + self.axes[2].position)
             est.frame = LocalFrame(est.origin)
-            self.declination = declination_rad(lat, lon)
+            # for today's UTC date, as a GPS would give it (the models' last day after they end)
+            self.declination = declination_rad(lat, lon, alt, within_span(today_utc()))
             self.origin_us = now_us
             self._align_heading_after_declination()
             for i, axis in enumerate(self.axes[:2]):

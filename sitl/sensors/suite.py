@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -89,7 +90,8 @@ def scaled(config, factor: float):
 
 class SensorSuite:
     def __init__(self, sensor_tables: dict, home: GeoPoint, rng: np.random.Generator, noise: bool = True,
-                 where: str = "sensors", noise_scale: float = 1.0):
+                 where: str = "sensors", noise_scale: float = 1.0, date: datetime.date | None = None):
+        """date: the simulation date, for the earth's field at home (default today UTC)."""
         def cfg(cls, key):
             return scaled(config_from_table(cls, sensor_tables.get(key, {}), f"{where}.{key}"), noise_scale)
 
@@ -106,7 +108,7 @@ class SensorSuite:
         self.frame = LocalFrame(home)
         self.imu = Imu(self.imu_config, pick(0))
         self.baro = Baro(self.baro_config, pick(1))
-        self.mag = Mag(self.mag_config, pick(2), field_ned_gauss(home.lat_deg, home.lon_deg, home.alt_m))
+        self.mag = Mag(self.mag_config, pick(2), field_ned_gauss(home.lat_deg, home.lon_deg, home.alt_m, date))
         self.gps = Gps(self.gps_config, pick(3), self.frame)
         self._mag_due, self._baro_due = Schedule(self.mag_config.rate_Hz), Schedule(self.baro_config.rate_Hz)
         self._gps_due = Schedule(self.gps_config.rate_Hz)
