@@ -191,10 +191,10 @@ class _Walk:
                 yield record
         for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             try:
-                chunk, end = self._record(index.chunk_start_offset)
+                chunk, _ = self._record(index.chunk_start_offset)
                 if not isinstance(chunk, Chunk):
                     raise _Damaged("the chunk index points at something else")
-                records = self._chunk_records(chunk, end)
+                records = self._chunk_records(chunk)
             except _Damaged:
                 lf.skipped_bytes += index.chunk_length
                 lf.damaged_chunks += 1
@@ -210,7 +210,7 @@ class _Walk:
         while at < self.size:
             try:
                 record, end = self._record(at)
-                inner = self._chunk_records(record, end) if isinstance(record, Chunk) else None
+                inner = self._chunk_records(record) if isinstance(record, Chunk) else None
             except _Damaged as damage:
                 found = self._resync(at + 1)
                 if found is None:
@@ -243,16 +243,17 @@ class _Walk:
         for match in _RESYNC.finditer(self.data, start):
             at = match.start()
             try:
-                record, end = self._record(at)
+                record, _ = self._record(at, exact=True)
                 if isinstance(record, Chunk):
-                    self._chunk_records(record, end)
+                    self._chunk_records(record)
                 return at
             except _Damaged:
                 continue
         return None
 
-    def _record(self, at: int):
-        """(record, offset after it) of the record at `at`, parsed by mcap's record classes to its exact length."""
+    def _record(self, at: int, exact: bool = False):
+        """(record, offset after it) of the record at `at`, parsed by mcap's record classes; `exact`: only if it fills
+        its stated length (a place to resume after damage), else fields a newer writer appended may follow."""
         if at + _HEADER.size > self.size:
             raise _Damaged("a record header cut off by the end of the file", past_end=True)
         opcode, length = _HEADER.unpack_from(self.data, at)
@@ -271,12 +272,13 @@ class _Walk:
                 return None, end
         except Exception as exc:  # mcap raises EndOfFile, struct and Unicode errors on bytes that are not a record
             raise _Damaged(f"{Opcode(opcode).name.lower()} record does not parse ({type(exc).__name__})") from None
-        if stream.count != length:
+        if exact and stream.count != length:
             raise _Damaged(f"{Opcode(opcode).name.lower()} record shorter than its length")
         return record, end
 
     @staticmethod
-    def _chunk_records(chunk: Chunk, end: int) -> list:
+    def _chunk_records(chunk: Chunk) -> list:
+        """The chunk's records (schemas, channels, messages), its CRC checked."""
         if chunk.compression not in _COMPRESSIONS or chunk.uncompressed_size > MAX_CHUNK_BYTES \
                 or chunk.message_end_time < chunk.message_start_time:
             raise _Damaged("chunk header is not valid")
