@@ -159,6 +159,6 @@ def test_log_info_reads_a_damaged_log_and_says_what_it_skipped(stock, tmp_path):
     path.write_bytes(_damaged(data, victim.chunk_start_offset + 200))
     done = quadsitl("log", "info", path)
     assert done.returncode == 0, done.stderr
-    assert f"{COUNT - _messages_in(data, victim)} messages" in done.stdout
+    assert f"{COUNT - _messages_in(data, victim)} messages, complete, DAMAGED: " in done.stdout
     warning = done.stderr.strip().splitlines()
     assert len(warning) == 1 and "skipped" in warning[0] and "in 1 damaged chunk" in warning[0]

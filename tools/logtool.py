@@ -95,7 +95,8 @@ def summarize(logs) -> dict:
     flight_s = air_us * 1e-6 if "/plant/truth" in counts else status_air_us * 1e-6
     return {
         "files": [{"path": str(f.path), "process": f.process, "bytes": f.size, "messages": f.messages,
-                   "complete": f.complete, "problem": f.describe_problem()} for f in logs.files],
+                   "complete": f.complete, "damaged_chunks": f.damaged_chunks, "skipped_bytes": f.skipped_bytes,
+                   "problem": f.describe_problem()} for f in logs.files],
         "start_s": first * 1e-6, "end_s": last * 1e-6, "duration_s": (last - first) * 1e-6,
         "channels": dict(sorted(counts.items())),
         "flight_time_s": flight_s,
@@ -117,6 +118,8 @@ def _print_info(s: dict) -> None:
 
     for f in s["files"]:
         state = "complete" if f["complete"] else "INCOMPLETE"
+        if f["damaged_chunks"]:
+            state += f", DAMAGED: {f['skipped_bytes']} bytes in {f['damaged_chunks']} chunks skipped"
         print(f"{f['path']}: {f['process'] or '?'} log, {f['bytes']} bytes, {f['messages']} messages, {state}")
     print(f"airframe {s['airframe'] or '?'}, git {s['git_revision'] or '?'}")
     print(f"time {s['start_s']:.2f} … {s['end_s']:.2f} s (duration {s['duration_s']:.2f} s)")
