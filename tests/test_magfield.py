@@ -97,3 +97,60 @@ def test_plant_date_option_refuses_bad_dates_in_one_line(text, expected):
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and expected in done.stderr and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) <= 2  # argparse: the usage line and the error line
+
+
+def _heading_on_the_ground(home: GeoPoint, yaw: float, plant_date=None, noise: bool = True):
+    """(estimator, last GPS fix) after 10 s on the ground facing `yaw`: alignment, baro zeroing, the GPS origin."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from autopilot.estimator.complementary import ComplementaryEstimator
+    from autopilot.params import Params
+    from quadsitl.rotations import quat_from_euler
+    from sitl.airframe import load_airframe
+    from sitl.hil import HilServer
+    from sitl.vehicle import Plant
+
+    airframe = load_airframe("default")
+    plant = Plant(airframe)
+    plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, 0.0), attitude=quat_from_euler(0.0, 0.0, yaw)))
+    suite = SensorSuite(airframe.sensors, home, np.random.default_rng(3), noise=noise, date=plant_date)
+    estimator = ComplementaryEstimator(Params({}))
+    last_us, fix = 0, None
+    for k in range(2500):
+        frame = suite.sample_plant(k * 4000, plant)
+        if frame.gps is not None:
+            fix = HilServer.gps_message(frame.gps)
+            estimator.on_gps(fix, last_us)
+        estimator.on_sensor(mavlink.MAVLink_hil_sensor_message(*HilServer.sensor_values(frame)))
+        last_us = k * 4000
+        plant.step(4)
+    assert estimator.estimate.position_ok
+    return estimator, fix
+
+
+def test_the_autopilots_heading_has_no_bias_where_the_declination_is_large():
+    """At Anchorage (declination ≈ 14° E) the plant's magnetometer and the autopilot's declination come from the same
+    model for the same (default) date: the estimated heading is the true one."""
+    from quadsitl.rotations import quat_to_euler
+
+    home, yaw = GeoPoint(61.2181, -149.9003, 40.0), 0.7
+    estimator, fix = _heading_on_the_ground(home, yaw, noise=False)
+    lat, lon, alt = fix.lat * 1e-7, fix.lon * 1e-7, fix.alt * 1e-3
+    assert estimator.declination == pytest.approx(magfield.declination_rad(lat, lon, alt, magfield.today_utc()),
+                                                  abs=1e-5)
+    assert math.degrees(estimator.declination) > 10
+    heading_error = math.degrees(quat_to_euler(np.array(estimator.estimate.q))[2] - yaw)
+    print(f"heading error {heading_error:.3f}°")
+    assert abs(heading_error) < 0.1, heading_error
+
+
+def test_a_plant_dated_years_away_shows_the_secular_change_as_a_heading_bias():
+    from quadsitl.rotations import quat_to_euler
+
+    home, yaw, then = GeoPoint(61.2181, -149.9003, 40.0), 0.7, dt.date(2012, 1, 1)
+    estimator, _ = _heading_on_the_ground(home, yaw, plant_date=then, noise=False)
+    heading_error = quat_to_euler(np.array(estimator.estimate.q))[2] - yaw
+    drift = (magfield.declination_rad(home.lat_deg, home.lon_deg, home.alt_m, then)
+             - magfield.declination_rad(home.lat_deg, home.lon_deg, home.alt_m, magfield.today_utc()))
+    assert math.degrees(drift) > 2  # Anchorage: ~0.3° a year westward
+    assert heading_error == pytest.approx(-drift, abs=math.radians(0.1))
