@@ -66,7 +66,8 @@ def test_field_and_declination_match_noaa_test_values(row):
 
 def test_the_field_changes_with_the_date_as_the_model_says():
     # Anchorage's declination drifts west by about 0.25°/year (WMM2025's dD/dt there): a fixed epoch is off by degrees
-    then, now = (math.degrees(magfield.declination_rad(61.2181, -149.9003, 0.0, dt.date(y, 1, 1))) for y in (2015, 2027))
+    then, now = (math.degrees(magfield.declination_rad(61.2181, -149.9003, 0.0, dt.date(y, 1, 1)))
+                 for y in (2015, 2027))
     assert -0.5 < (now - then) / 12 < -0.1
     assert magfield.field_ned_gauss(47.3769, 8.5417, 400.0) == pytest.approx(
         magfield.field_ned_gauss(47.3769, 8.5417, 400.0, magfield.today_utc()))  # the default: today, UTC

@@ -1,4 +1,5 @@
-"""Magnetometer: the earth's field at home (World Magnetic Model, quadsitl.magfield) rotated into the body frame, in gauss.
+"""Magnetometer: the earth's field at home (World Magnetic Model, quadsitl.magfield) rotated into the body frame, in
+gauss.
 
 Defaults: HMC5883-class noise ≈ 2 mG RMS at 100 Hz, the bias walk of PX4's Gazebo magnetometer plugin (6.4e-6 G/s/√Hz).
 """
