@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import flight_tasks as tasks
 from autopilot.control.cascade import NAN, yaw_of
+from autopilot.envelope import MIN_SPEED_M_S
 from autopilot.modes import STICK_MODES, LandedState, Mode
 from autopilot.params import Params
 
@@ -260,8 +261,9 @@ class Commander:
         return OK
 
     def change_speed(self, speed: float) -> Result:
-        if not (0 < speed <= self.params["MPC_XY_VEL_MAX"]):
-            return Result(DENIED, f"speed {speed:g} m/s outside 0..{self.params['MPC_XY_VEL_MAX']:g}")
+        fastest = self.params["MPC_XY_VEL_MAX"]
+        if not (MIN_SPEED_M_S <= speed <= fastest):
+            return Result(DENIED, f"speed {speed:g} m/s outside {MIN_SPEED_M_S:g}..{fastest:g}")
         self.speed_override = speed
         if isinstance(self.task, tasks.GoTo):
             self.task.speed = speed

@@ -251,7 +251,7 @@ class Autopilot:
         if self._gcs_due_us is None:
             return False
         t, self._gcs_due_us = self._gcs_due_us, None
-        self.gcs.update(t)
+        self.gcs.service(t)
         return True
 
     def _idle(self) -> bool:

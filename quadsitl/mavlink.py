@@ -24,6 +24,7 @@ from quadsitl.stopping import STOP
 Address = tuple[str, int]
 # (link name, "in"|"out", raw bytes, message or None: see send_values; mavlink_fast.decode(raw) gives it)
 Tap = Callable[[str, str, bytes, object], None]
+PARSERS_KEPT = 64  # per-sender parsers per link (frames split over datagrams); the least recently created go first
 
 
 class _NullFile:
@@ -205,23 +206,30 @@ class UdpLink:
         readable, _, _ = select.select([self.sock], [], [], max(timeout, 0.0))
         return bool(readable)
 
-    def receive(self) -> list[tuple[object, Address]]:
-        """Every message waiting in the socket, decoded, with its sender."""
+    def receive(self, max_datagrams: int | None = None) -> list[tuple[object, Address]]:
+        """The messages waiting in the socket (in at most max_datagrams datagrams, if given), decoded, with their
+        sender."""
         out = []
-        while True:
+        taken = 0
+        while max_datagrams is None or taken < max_datagrams:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return out
             except ConnectionRefusedError:
                 continue
+            taken += 1
             if self.learn_peer and self.remote is None:
                 self.remote = addr
             parser = self._parsers.get(addr)
             if parser is None:
-                parser = self._parsers[addr] = codec(self.mav.srcSystem, self.mav.srcComponent)
+                parser = self._parsers[addr] = self._new_parser()
+                while len(self._parsers) > PARSERS_KEPT:  # strangers by the thousand: the oldest parser goes
+                    del self._parsers[next(iter(self._parsers))]
             # one whole frame of a 250 Hz message, nothing half-parsed before it: the fast path gives pymavlink's result
-            fast = mavlink_fast.decode(data) if parser.buf_index == len(parser.buf) else None
+            # (unsigned frames only: with a key set every frame goes through the signature check)
+            fast = mavlink_fast.decode(data) if parser.buf_index == len(parser.buf) and \
+                self.mav.signing.secret_key is None else None
             if fast is not None:
                 messages = (fast,)
             else:
@@ -238,6 +246,27 @@ class UdpLink:
                 if self.tap:
                     self.tap(self.name, "in", msg.get_msgbuf(), msg)
                 out.append((msg, addr))
+        return out
+
+    def discard(self, max_datagrams: int) -> int:
+        """Read and drop up to max_datagrams waiting datagrams, unparsed; returns how many."""
+        dropped = 0
+        sock = self.sock
+        while dropped < max_datagrams:
+            try:
+                sock.recv(1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue
+            dropped += 1
+        return dropped
+
+    def _new_parser(self) -> mavlink.MAVLink:
+        """A parser for one sender; it shares the link's signing state (key, replay timestamps, counters)."""
+        parser = codec(self.mav.srcSystem, self.mav.srcComponent)
+        parser.signing = self.mav.signing
+        return parser
 
     def close(self) -> None:
         self.sock.close()

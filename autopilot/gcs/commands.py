@@ -6,10 +6,21 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot import envelope as env
 from autopilot.commander import ACCEPTED, DENIED, FAILED, FORCE_ARM_MAGIC, TEMPORARILY_REJECTED, UNSUPPORTED, Result
+from autopilot.envelope import FieldError
 from autopilot.modes import Mode
 
 M = mavlink
+INT_PARAM_LIMIT = 2 ** 31  # a parameter read as an integer (a message id, a mission index) beyond this is no id
+
+
+def _int_param(p, index: int) -> int:
+    """params[index] (0-based) as an integer, or FieldError naming it as MAVLink does (param1..param7)."""
+    value = p[index]
+    if not math.isfinite(value) or abs(value) >= INT_PARAM_LIMIT:
+        raise FieldError(f"param{index + 1}", f"{value:g}: expected an integer")
+    return int(value)
 
 
 class CommandService:
@@ -56,28 +67,29 @@ class CommandService:
         handler = self.handlers.get(command)
         if handler is None:
             result = Result(UNSUPPORTED, f"command {command} not supported")
-        elif not all(math.isfinite(v) or math.isnan(v) for v in p):
-            result = Result(DENIED, "parameters must be numbers")
         else:
-            try:
-                result = handler(p, frame, source)
-            except (ValueError, OverflowError) as exc:
-                result = Result(DENIED, str(exc))
+            infinite = next((k for k, v in enumerate(p) if math.isinf(v)), None)
+            if infinite is not None:  # NaN is MAVLink's "unchanged" or "default"; an infinity is never a value
+                result = Result(DENIED, f"param{infinite + 1} is {p[infinite]}: expected a number or NaN")
+            else:
+                try:
+                    result = handler(p, frame, source)
+                except FieldError as exc:
+                    result = Result(DENIED, str(exc))
         if not result.ok and result.reason and not result.said:
             name = M.enums["MAV_CMD"][command].name if command in M.enums["MAV_CMD"] else str(command)
-            self.commander.say(f"{name.replace('MAV_CMD_', '')} refused: {result.reason}",
-                               M.MAV_SEVERITY_WARNING)
+            self.gcs.refusal(f"cmd{command}", f"{name.replace('MAV_CMD_', '')} refused: {result.reason}")
         self.gcs.reply(M.MAVLink_command_ack_message(command, result.result, 0, 0, msg.get_srcSystem(),
                                                      msg.get_srcComponent()), source)
 
     def on_set_mode(self, msg, source) -> None:
         """The SET_MODE message (QGC's PX4 plugin): custom_mode holds PX4 main/sub; no ACK, QGC watches HEARTBEAT."""
         if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self.commander.say("SET_MODE refused: only custom (PX4) modes are supported", M.MAV_SEVERITY_WARNING)
+            self.gcs.refusal("SET_MODE", "SET_MODE refused: base_mode: only custom (PX4) modes are supported")
             return
         mode = Mode.from_custom_mode(msg.custom_mode)
         if mode is None:
-            self.commander.say(f"SET_MODE refused: unknown mode {msg.custom_mode:#x}", M.MAV_SEVERITY_WARNING)
+            self.gcs.refusal("SET_MODE", f"SET_MODE refused: custom_mode {msg.custom_mode:#x} is no PX4 mode")
             return
         self._switch(mode)
 
@@ -123,7 +135,7 @@ class CommandService:
         return self.commander.return_to_launch()
 
     def do_set_mode(self, p, frame, source) -> Result:
-        base, main, sub = int(p[0]), int(p[1]), int(p[2])
+        base, main, sub = _int_param(p, 0), _int_param(p, 1), _int_param(p, 2)
         if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return Result(DENIED, "only custom (PX4) modes are supported: set param1 bit 1")
         mode = Mode.from_px4(main, sub)
@@ -135,40 +147,47 @@ class CommandService:
         c = self.commander
         if c.mission is None or not c.mission.items:
             return Result(DENIED, "no mission uploaded")
-        first = int(p[0]) if math.isfinite(p[0]) else 0
+        first = _int_param(p, 0) if math.isfinite(p[0]) else 0
         if 0 < first < len(c.mission.items):
             c.mission.set_current(first)
         return c.set_mode(Mode.MISSION)
 
     def _global_target(self, lat: float, lon: float, alt: float, frame) -> tuple[float, float, float] | None:
-        """A global target → local NED; NaN components keep the current value."""
+        """A global target (params 5-7) → local NED within the envelope; NaN components keep the current value."""
         est, c = self.ap.estimator.estimate, self.commander
         if est.frame is None:
             return None
-        here = est.position
-        north, east, down = here
+        north, east, down = est.position
         if math.isfinite(lat) and math.isfinite(lon) and (lat != 0.0 or lon != 0.0):
-            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-                raise ValueError(f"position {lat:g}, {lon:g} out of range")
+            if not -90 <= lat <= 90:
+                raise FieldError("param5", f"latitude {lat:g}° outside -90..90°")
+            if not -180 <= lon <= 180:
+                raise FieldError("param6", f"longitude {lon:g}° outside -180..180°")
             north, east, _ = est.frame.to_ned(lat, lon, est.origin.alt_m)
         if math.isfinite(alt):
+            env.within("param7", alt, env.MAX_ALTITUDE_M, "m")
             if frame == M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT or frame == M.MAV_FRAME_GLOBAL_RELATIVE_ALT:
                 down = (c.home[2] if c.home else 0.0) - alt
             else:
                 down = est.origin.alt_m - alt
-        return north, east, down
+        target = (float(north), float(east), float(down))
+        env.position_problem(target, c.home, ("param5", "param6", "param7"))
+        return target
 
     def reposition(self, p, frame, source) -> Result:
         target = self._global_target(p[4], p[5], p[6], frame)
         if target is None:
             return Result(TEMPORARILY_REJECTED, "no position estimate")
-        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
-        yaw = math.radians(p[3]) if math.isfinite(p[3]) else float("nan")
+        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None  # -1 (or NaN, 0): the default speed
+        if speed is not None:
+            env.speed_problem("param1", speed)
+        yaw = math.radians(env.within("param4", p[3], env.MAX_ANGLE_DEG, "°"))
         return self.commander.reposition(target, speed, yaw)
 
     def change_speed(self, p, frame, source) -> Result:
-        if p[1] < 0 or not math.isfinite(p[1]):
+        if p[1] < 0 or math.isnan(p[1]):
             return Result(ACCEPTED)  # −1: no change
+        env.speed_problem("param2", p[1])
         return self.commander.change_speed(p[1])
 
     def set_home(self, p, frame, source) -> Result:
@@ -177,15 +196,20 @@ class CommandService:
             return Result(TEMPORARILY_REJECTED, "no position estimate")
         if p[0] == 1:
             return self.commander.set_home(tuple(est.position))
-        lat, lon, alt = p[4], p[5], p[6]
-        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
-            return Result(DENIED, "home position must be finite")
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            return Result(DENIED, f"home {lat:g}, {lon:g} out of range")
-        return self.commander.set_home(tuple(float(v) for v in est.frame.to_ned(lat, lon, alt)))
+        if p[0] != 0:
+            raise FieldError("param1", f"{p[0]:g}: expected 1 (here) or 0 (the position given)")
+        lat, lon, alt = (env.finite(name, v) for name, v in zip(("param5", "param6", "param7"), p[4:7]))
+        if not -90 <= lat <= 90:
+            raise FieldError("param5", f"latitude {lat:g}° outside -90..90°")
+        if not -180 <= lon <= 180:
+            raise FieldError("param6", f"longitude {lon:g}° outside -180..180°")
+        env.within("param7", alt, env.MAX_ALTITUDE_M, "m")
+        home = tuple(float(v) for v in est.frame.to_ned(lat, lon, alt))
+        env.position_problem(home, est.position, ("param5", "param6", "param7"))  # near where we are
+        return self.commander.set_home(home)
 
     def request_message(self, p, frame, source) -> Result:
-        msg_id = int(p[0])
+        msg_id = _int_param(p, 0)
         if self.gcs.request_message(msg_id, source):
             return Result(ACCEPTED)
         if msg_id in (M.MAVLINK_MSG_ID_PARAM_VALUE,):
@@ -193,9 +217,10 @@ class CommandService:
         return Result(UNSUPPORTED, f"message {msg_id} not available")
 
     def set_message_interval(self, p, frame, source) -> Result:
-        link, _ = source
-        if not self.gcs.set_interval(link, int(p[0]), p[1]):
-            return Result(UNSUPPORTED, f"message {int(p[0])} not streamed")
+        msg_id = _int_param(p, 0)
+        interval_us = env.finite("param2", p[1])
+        if not self.gcs.set_interval(source, msg_id, interval_us):
+            return Result(UNSUPPORTED, f"message {msg_id} not streamed")
         return Result(ACCEPTED)
 
     def request_capabilities(self, p, frame, source) -> Result:
@@ -208,7 +233,7 @@ class CommandService:
         return Result(ACCEPTED)
 
     def reboot(self, p, frame, source) -> Result:
-        if int(p[0]) not in (1,):
+        if _int_param(p, 0) != 1:
             return Result(UNSUPPORTED, "only param1 = 1 (reboot the autopilot) is supported")
         if self.commander.armed:
             return Result(DENIED, "disarm first")
@@ -217,6 +242,8 @@ class CommandService:
 
     def pause_continue(self, p, frame, source) -> Result:
         c = self.commander
+        if p[0] not in (0, 1):
+            raise FieldError("param1", f"{p[0]:g}: expected 0 (pause) or 1 (continue)")
         if p[0] == 0:
             return c.hold()
         if c.mission is None or not c.mission.items:
@@ -225,7 +252,7 @@ class CommandService:
 
     def set_mission_current(self, p, frame, source) -> Result:
         c = self.commander
-        seq = int(p[0])
+        seq = _int_param(p, 0)
         if c.mission is None or not 0 <= seq < len(c.mission.items):
             return Result(DENIED, f"no mission item {seq}")
         c.mission.set_current(seq)

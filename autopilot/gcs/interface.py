@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import select
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -17,21 +17,26 @@ from autopilot.gcs.params import ParamService
 from quadsitl.mavlink import Address, LinkUrl, UdpLink
 
 PEER_MEMORY_S = 10.0  # keep sending telemetry to a peer this long after it last spoke
+PEERS_PER_LINK = 8  # telemetry goes to at most this many peers of a link: HEARTBEAT senders first, newest first
+PEER_STATE_PER_LINK = 64  # senders remembered per link (least recently heard forgotten first)
 MAX_STATUSTEXT = 50
 STREAM_STAGGER_US = 4_000  # a link's streams start this far apart (one 250 Hz frame), so no frame sends them all
+# The ground links' share of a frame: what arrives beyond it is read and dropped (counted), never queued, so a flood
+# costs the control loop a bounded time however fast it comes.
+MESSAGES_PER_FRAME = 16  # datagrams handled per link per service() call (4,000/s per link at 250 Hz)
+SERVICE_BUDGET_S = 0.002  # wall time one service() call may spend handling what arrived, all links together
+DRAIN_PER_FRAME = 4096  # datagrams read and dropped per link per call at most (the kernel drops beyond its buffer)
+REFUSALS_PER_S = 3  # STATUSTEXTs of one kind per wall second; the rest are counted and the count said later
+REFUSAL_KINDS = 64  # kinds remembered for the limit
 
 
 @dataclass
-class GroundLink:
-    """One ground link: a socket, the address we send to by default (if any), and who has talked to us."""
+class Schedule:
+    """When each telemetry stream is next due, for the peers that share one set of rates."""
 
-    name: str
-    udp: UdpLink
-    default_remote: Address | None
-    peers: dict[Address, float] = field(default_factory=dict)  # address → wall time last heard
     intervals_us: dict[str, int] = field(default_factory=dict)  # per-message overrides (SET_MESSAGE_INTERVAL)
     next_due_us: dict[str, int] = field(default_factory=dict)
-    next_any_us: int = 0  # the earliest of next_due_us: most frames nothing is due and the link is skipped
+    next_any_us: int = 0  # the earliest of next_due_us: most frames nothing is due and the schedule is skipped
     _streams: list | None = field(default=None, repr=False)  # (name, builder, interval µs), from the two above
 
     def set_interval(self, name: str, interval_us: int | None) -> None:
@@ -50,7 +55,7 @@ class GroundLink:
         self.next_any_us = 0
 
     def streams(self) -> list[tuple[str, object, int]]:
-        """The streams this link sends on schedule, with their intervals (µs); HEARTBEAT has its own."""
+        """The streams sent on schedule, with their intervals (µs); HEARTBEAT has its own."""
         if self._streams is None:
             out = []
             for name, (builder, rate) in telemetry.STREAMS.items():
@@ -66,19 +71,112 @@ class GroundLink:
             self._streams = out
         return self._streams
 
+    def due(self, t_us: int) -> list[tuple[str, object]]:
+        """The streams due at t_us (and their next times moved on)."""
+        if t_us < self.next_any_us:
+            return []
+        out = []
+        soonest = t_us + 10_000_000
+        for k, (name, builder, interval) in enumerate(self.streams()):
+            due = self.next_due_us.get(name)
+            if due is None:  # new here: staggered
+                due = self.next_due_us[name] = t_us + k * STREAM_STAGGER_US % interval
+            if t_us >= due:
+                due += interval  # keep the phase, so a 10 ms interval averages 100 Hz over 4 ms frames
+                if due <= t_us:
+                    due = t_us + interval  # behind by more than an interval: start over from now
+                self.next_due_us[name] = due
+                out.append((name, builder))
+            if due < soonest:
+                soonest = due
+        self.next_any_us = soonest
+        return out
+
+
+@dataclass
+class Peer:
+    """Someone who talks to us on a link: when we last heard them, whether they sent a HEARTBEAT, their own rates."""
+
+    heard_wall: float
+    heartbeat: bool = False
+    schedule: Schedule | None = None  # None: the link's rates
+
+
+@dataclass
+class GroundLink:
+    """One ground link: a socket, the address we send to by default (if any), and who has talked to us."""
+
+    name: str
+    udp: UdpLink
+    default_remote: Address | None
+    peers: OrderedDict = field(default_factory=OrderedDict)  # Address → Peer, least recently heard first
+    schedule: Schedule = field(default_factory=Schedule)  # the default remote's and every peer's without their own
+    dropped: int = 0  # datagrams read and dropped beyond the per-frame budget
+
+    def heard(self, addr: Address, now_wall: float) -> Peer:
+        peer = self.peers.get(addr)
+        if peer is None:
+            peer = self.peers[addr] = Peer(now_wall)
+            while len(self.peers) > PEER_STATE_PER_LINK:
+                self.peers.popitem(last=False)
+        else:
+            peer.heard_wall = now_wall
+            self.peers.move_to_end(addr)
+        return peer
+
+    def schedule_of(self, addr: Address) -> Schedule:
+        """The rates a stream request from addr changes: the link's own for its default remote, else the peer's."""
+        if addr == self.default_remote:
+            return self.schedule
+        peer = self.heard(addr, time.monotonic())
+        if peer.schedule is None:
+            peer.schedule = Schedule(dict(self.schedule.intervals_us))
+        return peer.schedule
+
     def targets(self, now_wall: float) -> list[Address]:
+        """Who gets telemetry: the default remote, then up to PEERS_PER_LINK peers (HEARTBEAT senders first)."""
+        for addr in [a for a, p in self.peers.items() if now_wall - p.heard_wall > PEER_MEMORY_S]:
+            del self.peers[addr]
         out = [self.default_remote] if self.default_remote else []
-        for addr, heard in list(self.peers.items()):
-            if now_wall - heard > PEER_MEMORY_S:
-                del self.peers[addr]
-            elif addr not in out:
-                out.append(addr)
+        recent = [a for a in reversed(self.peers) if a != self.default_remote]
+        ranked = [a for a in recent if self.peers[a].heartbeat] + [a for a in recent if not self.peers[a].heartbeat]
+        return out + ranked[:PEERS_PER_LINK]
+
+
+class RefusalLimit:
+    """STATUSTEXT refusals at most REFUSALS_PER_S per kind per wall second; the suppressed are counted and said."""
+
+    def __init__(self):
+        self.kinds: OrderedDict[str, list] = OrderedDict()  # kind → [window start, said in window, suppressed]
+
+    def allow(self, kind: str, now_wall: float) -> bool:
+        state = self.kinds.get(kind)
+        if state is None:
+            state = self.kinds[kind] = [now_wall, 0, 0]
+            while len(self.kinds) > REFUSAL_KINDS:
+                self.kinds.popitem(last=False)
+        self.kinds.move_to_end(kind)
+        if now_wall - state[0] >= 1.0 and not state[2]:
+            state[0], state[1] = now_wall, 0
+        if state[1] < REFUSALS_PER_S:
+            state[1] += 1
+            return True
+        state[2] += 1
+        return False
+
+    def suppressed(self, now_wall: float) -> list[tuple[str, int]]:
+        """(kind, count) of the refusals held back in windows that have ended; their windows start again."""
+        out = []
+        for kind, state in self.kinds.items():
+            if state[2] and now_wall - state[0] >= 1.0:
+                out.append((kind, state[2]))
+                state[0], state[1], state[2] = now_wall, 0, 0
         return out
 
 
 class GroundInterface:
-    def __init__(self, autopilot, links: list[tuple[str, LinkUrl | None, Address]]):
-        """links: (name, url, local address); url None = udpout to nothing fixed."""
+    def __init__(self, autopilot, links: list[tuple[str, LinkUrl | None, Address]], signing=None):
+        """links: (name, url, local address); url None = udpout to nothing fixed. signing: a gcs.signing.Signing."""
         self.ap = autopilot
         self.sysid = autopilot.sysid
         self.links: list[GroundLink] = []
@@ -97,6 +195,7 @@ class GroundInterface:
         self.params = ParamService(self)
         self.missions = MissionService(self)
         self.offboard = OffboardService(self)
+        self.signing = signing
         self.handlers = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self.commands.on_command_long,
@@ -121,13 +220,19 @@ class GroundInterface:
             "TIMESYNC": self._on_timesync,
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
         }
+        if signing is not None:
+            signing.attach(self)
         self.last_gcs_heartbeat_wall: float | None = None
         self._heartbeat_wall = 0.0
         self._heartbeat_sim = -10**12
         self._frame_cache: dict[str, object] = {}
-        self._pending: deque = deque()  # (stream name, builder, link) due and not sent yet
+        self._pending: deque = deque()  # (stream name, builder, link, targets) due and not sent yet
         self.blackout: tuple[int, int] | None = None  # sim µs window of a simulated link loss
         self._statustext_id = 0
+        self._refusals = RefusalLimit()
+        self._suppressed_check_wall = 0.0
+        self.handler_errors = 0  # messages whose handler raised (caught here, said once per message type)
+        self._handler_errors_said: set[str] = set()
         autopilot.commander.listeners.append(self._state_changed)
 
     def rebind(self, autopilot) -> None:
@@ -144,19 +249,19 @@ class GroundInterface:
         start, end = self.blackout
         return start <= (self.ap.last_us or 0) < end
 
-    def send(self, msg, link: GroundLink | None = None, to: Address | None = None) -> None:
-        """To one address, one link's targets, or every link's targets."""
+    def send(self, msg, link: GroundLink | None = None, to: Address | None = None, targets=None) -> None:
+        """To one address, a list of addresses on one link, one link's targets, or every link's targets."""
         if msg is None or self.in_blackout():
             return
         now = time.monotonic()
         data = None
         for gl in ([link] if link else self.links):
-            targets = [to] if to else gl.targets(now)
-            if not targets:
+            addresses = [to] if to else (targets if targets is not None else gl.targets(now))
+            if not addresses:
                 continue
             # each link numbers its own frames, as each PX4 MAVLink instance does: packed once, renumbered per link
             data = gl.udp.pack(msg) if data is None else gl.udp.pack_again(data, msg)
-            for addr in targets:
+            for addr in addresses:
                 gl.udp.send_bytes(data, addr)
             if gl.udp.tap:
                 gl.udp.tap(gl.name, "out", data, msg)
@@ -174,14 +279,30 @@ class GroundInterface:
         for k, chunk in enumerate(chunks):
             self.send(mavlink.MAVLink_statustext_message(event.severity, chunk.encode()[:50], ident, k))
 
+    def refusal(self, kind: str, text: str) -> None:
+        """Say why something a peer sent was refused: at most REFUSALS_PER_S a second per kind (the count of the
+        rest is said when its second is over), so a flood of bad input gets a trickle of answers, not a flood."""
+        if self._refusals.allow(kind, time.monotonic()):
+            self.ap.commander.say(text, mavlink.MAV_SEVERITY_WARNING)
+
+    def _say_suppressed(self, now_wall: float) -> None:
+        if now_wall - self._suppressed_check_wall < 1.0:
+            return
+        self._suppressed_check_wall = now_wall
+        for kind, count in self._refusals.suppressed(now_wall):
+            self.ap.commander.say(f"{count} more {kind} refusals not shown", mavlink.MAV_SEVERITY_WARNING)
+
     def _state_changed(self, what: str) -> None:
         self.send(telemetry.heartbeat(self.ap))  # at once on arming and mode changes: tools read state from it
         self._heartbeat_wall = time.monotonic()
 
     # --- the per-frame work -------------------------------------------------------------------------------------
-    def update(self, t_us: int) -> None:
-        self.send_due()  # what an earlier update found due and there was no time for: first, to keep the order
-        self.poll()
+    def service(self, t_us: int, budget_s: float = SERVICE_BUDGET_S) -> None:
+        """The ground links' bounded share of one frame: what arrived (at most MESSAGES_PER_FRAME datagrams a link
+        and budget_s of wall time, the rest dropped and counted), then the telemetry now due, queued for
+        send_next(). The autopilot calls this once per frame, after the frame's answer to the plant has left."""
+        self.send_due()  # what an earlier call found due and there was no time for: first, to keep the order
+        self.poll(budget_s)
         now_wall = time.monotonic()
         # heartbeat: 1 Hz of sim time, and never less than 1 Hz of wall time (GCS timeouts run on the wall clock)
         if t_us - self._heartbeat_sim >= 1_000_000 or now_wall - self._heartbeat_wall >= 1.0:
@@ -190,57 +311,75 @@ class GroundInterface:
         self._frame_cache.clear()
         pending = self._pending
         for gl in self.links:
-            if (not gl.default_remote and not gl.peers) or t_us < gl.next_any_us:
+            if not gl.default_remote and not gl.peers:
                 continue
-            soonest = t_us + 10_000_000
-            for k, (name, builder, interval) in enumerate(gl.streams()):
-                due = gl.next_due_us.get(name)
-                if due is None:  # new on this link: staggered
-                    due = gl.next_due_us[name] = t_us + k * STREAM_STAGGER_US % interval
-                if t_us >= due:
-                    due += interval  # keep the phase, so a 10 ms interval averages 100 Hz over 4 ms frames
-                    if due <= t_us:
-                        due = t_us + interval  # behind by more than an interval: start over from now
-                    gl.next_due_us[name] = due
-                    pending.append((name, builder, gl))
-                if due < soonest:
-                    soonest = due
-            gl.next_any_us = soonest
+            targets = gl.targets(now_wall)
+            shared = [a for a in targets if a not in gl.peers or gl.peers[a].schedule is None]
+            if shared:
+                for name, builder in gl.schedule.due(t_us):
+                    pending.append((name, builder, gl, shared))
+            for addr in targets:
+                peer = gl.peers.get(addr)
+                if peer is not None and peer.schedule is not None:
+                    for name, builder in peer.schedule.due(t_us):
+                        pending.append((name, builder, gl, [addr]))
         self.missions.update(t_us)
-        self.offboard.update(t_us)
+        self.params.update()
+        self._say_suppressed(now_wall)
 
     def send_next(self) -> bool:
-        """Send one of the telemetry messages update() found due; False if none is left. The autopilot calls this in
+        """Send one of the telemetry messages service() found due; False if none is left. The autopilot calls this in
         the time it waits for the next sensor frame, so that frame waits for one message at most, not for all."""
         if not self._pending:
             return False
-        name, builder, gl = self._pending.popleft()
+        name, builder, gl, targets = self._pending.popleft()
         msg = self._frame_cache.get(name)
         if msg is None:  # built once for every link that sends it this frame
             msg = self._frame_cache[name] = builder(self.ap)
-        self.send(msg, gl)
+        self.send(msg, gl, targets=targets)
         return True
 
     def send_due(self) -> None:
         while self.send_next():
             pass
 
-    def poll(self) -> None:
-        """Handle everything waiting on every link."""
+    def poll(self, budget_s: float = SERVICE_BUDGET_S) -> None:
+        """Handle what waits on every link, within the budget; read and drop the rest (counted in `dropped`)."""
         if not self._readable.poll(0):
             return
         blackout = self.in_blackout()
+        end = time.perf_counter() + budget_s
         for gl in self.links:
-            for msg, addr in gl.udp.receive():
-                if blackout:
-                    continue
-                gl.peers[addr] = time.monotonic()
-                target = getattr(msg, "target_system", 0)
-                if target not in (0, self.sysid):
-                    continue  # for another vehicle on the same network
-                handler = self.handlers.get(msg.get_type())
-                if handler is not None:
-                    handler(msg, (gl, addr))
+            if time.perf_counter() < end:
+                for msg, addr in gl.udp.receive(MESSAGES_PER_FRAME):
+                    if not blackout:
+                        self.dispatch(msg, (gl, addr))
+                    if time.perf_counter() >= end:
+                        break
+            gl.dropped += gl.udp.discard(DRAIN_PER_FRAME)
+
+    def dispatch(self, msg, source: tuple[GroundLink, Address]) -> None:
+        """One decoded message to its handler. Nothing a peer sends can raise out of here: a handler that fails is
+        counted and said once per message type, and the vehicle goes on."""
+        gl, addr = source
+        kind = msg.get_type()
+        peer = gl.heard(addr, time.monotonic())
+        if kind == "HEARTBEAT":
+            peer.heartbeat = True
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.sysid):
+            return  # for another vehicle on the same network
+        handler = self.handlers.get(kind)
+        if handler is None:
+            return
+        try:
+            handler(msg, source)
+        except Exception as exc:  # a defect, not the sender's fault: keep flying, say it once, count it
+            self.handler_errors += 1
+            if kind not in self._handler_errors_said:
+                self._handler_errors_said.add(kind)
+                self.ap.commander.say(f"{kind} handling failed ({type(exc).__name__}: {exc}); message ignored",
+                                      mavlink.MAV_SEVERITY_ERROR)
 
     # --- small handlers -----------------------------------------------------------------------------------------
     def _on_heartbeat(self, msg, source) -> None:
@@ -253,24 +392,29 @@ class GroundInterface:
             self.reply(mavlink.MAVLink_timesync_message(now_ns, msg.ts1), source)
 
     def _on_request_data_stream(self, msg, source) -> None:
-        """Legacy stream requests (MAVProxy sends them): treat start_stop = 0 as 'stop all', else keep our rates."""
-        gl, _ = source
+        """Legacy stream requests (MAVProxy sends them): start_stop = 0 stops all, else back to our rates; for the
+        peer that asked only (a stranger's "stop" blinds nobody else)."""
+        gl, addr = source
+        schedule = gl.schedule_of(addr)
         if not msg.start_stop:
             for name in telemetry.STREAMS:
                 if name not in ("HEARTBEAT",):
-                    gl.set_interval(name, -1)
+                    schedule.set_interval(name, -1)
         else:
-            gl.default_intervals()
+            schedule.default_intervals()
 
-    def set_interval(self, link: GroundLink, msg_id: int, interval_us: float) -> bool:
+    def set_interval(self, source, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL for the peer that asked (µs; 0 = default rate, < 0 = stop)."""
         name = telemetry.BY_ID.get(msg_id)
         if name is None:
             return False
+        gl, addr = source
+        schedule = gl.schedule_of(addr)
         if interval_us == 0:
-            link.set_interval(name, None)  # back to the default rate
+            schedule.set_interval(name, None)  # back to the default rate
         else:
-            link.set_interval(name, -1 if interval_us < 0 else int(interval_us))
-            link.next_due_us[name] = 0
+            schedule.set_interval(name, -1 if interval_us < 0 else int(interval_us))
+            schedule.next_due_us[name] = 0
         return True
 
     def request_message(self, msg_id: int, source) -> bool:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot import envelope as env
 from autopilot.mission import MAX_ITEMS, MissionRunner, item_problem
 from autopilot.modes import Mode
 from quadsitl.mission_items import FENCE, MISSION, RALLY, MissionItem
@@ -24,6 +25,10 @@ FENCE_COMMANDS = (M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRC
                   M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
                   M.MAV_CMD_NAV_FENCE_RETURN_POINT)
 RALLY_COMMANDS = (M.MAV_CMD_NAV_RALLY_POINT,)
+GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_INT,
+                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
+# items a GCS sends in a global frame with x, y, z of 0 or NaN: no position to check
+NO_POSITION_COMMANDS = (M.MAV_CMD_DO_JUMP, M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
 
 @dataclass
@@ -37,6 +42,27 @@ class Upload:
     attempts: int = 0
 
 
+def _frame_problem(msg) -> tuple[int, str] | None:
+    """The position fields of an uploaded item against its frame and the flight envelope (before anything else reads
+    them): x, y latitude and longitude within range in global frames, and a float item's x, y representable in degE7;
+    z NaN or within ±MAX_ALTITUDE_M."""
+    seq = msg.seq
+    degrees = msg.get_type() == "MISSION_ITEM"
+    x, y = (msg.x, msg.y) if degrees else (msg.x * 1e-7, msg.y * 1e-7)
+    if degrees:
+        for name, value, code in (("x", x, M.MAV_MISSION_INVALID_PARAM5_X), ("y", y, M.MAV_MISSION_INVALID_PARAM6_Y)):
+            if not math.isfinite(value) or abs(value * 1e7) >= 2 ** 31:
+                return code, f"item {seq}: {name} {value:g} not finite or beyond ±214.7 (degE7 in int32)"
+    if msg.frame in GLOBAL_FRAMES and msg.command not in NO_POSITION_COMMANDS:
+        if not -90 <= x <= 90:
+            return M.MAV_MISSION_INVALID_PARAM5_X, f"item {seq}: latitude x {x:g}° outside -90..90°"
+        if not -180 <= y <= 180:
+            return M.MAV_MISSION_INVALID_PARAM6_Y, f"item {seq}: longitude y {y:g}° outside -180..180°"
+    if math.isinf(msg.z) or (msg.frame in GLOBAL_FRAMES and abs(msg.z) > env.MAX_ALTITUDE_M):
+        return M.MAV_MISSION_INVALID_PARAM7, f"item {seq}: altitude z {msg.z:g} m outside ±{env.MAX_ALTITUDE_M:g} m"
+    return None
+
+
 def _fence_or_rally_problem(item: MissionItem) -> tuple[int, str] | None:
     allowed = FENCE_COMMANDS if item.mission_type == FENCE else RALLY_COMMANDS
     if item.command not in allowed:
@@ -46,8 +72,9 @@ def _fence_or_rally_problem(item: MissionItem) -> tuple[int, str] | None:
     if not -180 <= item.lon_deg <= 180:
         return M.MAV_MISSION_INVALID_PARAM6_Y, f"item {item.seq}: longitude {item.lon_deg:g} out of range"
     if item.command in (M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION) and not (
-            item.param1 > 0):
-        return M.MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: circle radius {item.param1:g} m"
+            0 < item.param1 <= env.MAX_DISTANCE_M):
+        return M.MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: circle radius param1 {item.param1:g} m outside " \
+                                             f"0..{env.MAX_DISTANCE_M:g} m"
     return None
 
 
@@ -72,7 +99,7 @@ class MissionService:
             self._ack(source, target, M.MAV_MISSION_UNSUPPORTED, mission_type)
             return
         if msg.count > MAX_ITEMS:
-            self.commander.say(f"Mission refused: {msg.count} items, at most {MAX_ITEMS}", M.MAV_SEVERITY_WARNING)
+            self.gcs.refusal("MISSION_COUNT", f"Mission refused: count {msg.count} items, at most {MAX_ITEMS}")
             self._ack(source, target, M.MAV_MISSION_NO_SPACE, mission_type)
             return
         if msg.count == 0:
@@ -101,10 +128,11 @@ class MissionService:
                 return  # a duplicate of the last item (our request crossed their resend): ignore
             self._fail(M.MAV_MISSION_INVALID_SEQUENCE, f"got item {msg.seq}, expected {len(up.items)}")
             return
+        problem = _frame_problem(msg)
+        if problem:
+            self._fail(*problem)
+            return
         if msg.get_type() == "MISSION_ITEM":  # float variant: degrees, not degE7
-            if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
-                self._fail(M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: position not finite")
-                return
             item = MissionItem(msg.command, _int_frame(msg.frame), int(round(msg.x * 1e7)), int(round(msg.y * 1e7)),
                                float(msg.z), msg.param1, msg.param2, msg.param3, msg.param4, msg.seq, msg.current,
                                msg.autocontinue, mission_type)
@@ -128,7 +156,7 @@ class MissionService:
     def _fail(self, code: int, reason: str) -> None:
         up = self.upload
         self.upload = None
-        self.commander.say(f"Upload refused: {reason}", M.MAV_SEVERITY_WARNING)
+        self.gcs.refusal("mission upload", f"Upload refused: {reason}")
         self._ack(up.source, up.target, code, up.mission_type)
 
     def _commit(self, mission_type: int, items: list[MissionItem]) -> None:
@@ -198,7 +226,7 @@ class MissionService:
     def on_set_current(self, msg, source) -> None:
         c = self.commander
         if c.mission is None or not 0 <= msg.seq < len(c.mission.items):
-            c.say(f"MISSION_SET_CURRENT refused: no item {msg.seq}", M.MAV_SEVERITY_WARNING)
+            self.gcs.refusal("MISSION_SET_CURRENT", f"MISSION_SET_CURRENT refused: seq {msg.seq}: no such item")
             return
         c.mission.set_current(msg.seq)
         c.task = None if c.mode == Mode.MISSION else c.task

@@ -119,7 +119,11 @@ def local_position_ned(ap):
 
 
 def global_position_int(ap):
+    """None (not sent) until the global position is valid, as PX4 publishes it only then: a 0°, 0° position before
+    the first GPS fix would put the vehicle off Africa on every map."""
     est, c = ap.estimator.estimate, ap.commander
+    if est.frame is None or not est.position_ok:
+        return None
     lat, lon, alt = est.geodetic()
     relative = c.height_above_home()
     heading = int(round(math.degrees(yaw_of(est.q)) % 360 * 100))
