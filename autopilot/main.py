@@ -46,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param-file", metavar="FILE", help="where changed parameters persist "
                    "(default ~/.local/state/quadsitl/params-instanceI.json, or $QUADSITL_STATE_DIR)")
     p.add_argument("--no-param-file", action="store_true", help="start from defaults and save nothing")
+    options.add_signing_argument(p)
     options.add_log_arguments(p, rate=options.AUTOPILOT_LOG_RATE_HZ)
     p.add_argument("--no-log-hil", action="store_true",
                    help="leave the simulator link out of this log: our plant's log has it, both ways (quadsitl up "
@@ -341,7 +342,10 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
                  ("api", LinkUrl("udpout", (HOST, args.api_port or ports.api)),
                   (HOST, local_port_or_any(API_LOCAL_PORT + args.instance)))]
         links += [(f"link{i}", LinkUrl.parse(url), (HOST, 0)) for i, url in enumerate(args.mavlink)]
-        autopilot.gcs = GroundInterface(autopilot, links)
+        from autopilot.gcs.signing import Signing
+
+        signing = Signing.for_instance(args.signing_key, None if args.no_param_file else param_file, args.instance)
+        autopilot.gcs = GroundInterface(autopilot, links, signing)
         if args.gcs_loss:
             autopilot.gcs.blackout = _window(args.gcs_loss)
     return autopilot

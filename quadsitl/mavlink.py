@@ -8,6 +8,8 @@ and hands every message in either direction to an optional tap (the flight log r
 from __future__ import annotations
 
 import errno
+import hashlib
+import hmac
 import os
 import select
 import socket
@@ -32,9 +34,30 @@ class _NullFile:
         pass
 
 
+class _Codec(mavlink.MAVLink):
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        """pymavlink's check with the signature verified before the stream's timestamp moves on (pymavlink moves it
+        first: one forged frame with a far-future timestamp would lock the real sender's stream out)."""
+        signing = self.signing
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(msgbuf[-12:-6], "little")
+        stream = (link_id, srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # a replay, or older than what this stream already sent
+        if last is None and timestamp + 6_000_000 < signing.timestamp:
+            return False  # a new stream more than a minute behind our clock
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
 def codec(sysid: int, compid: int) -> mavlink.MAVLink:
     """A pymavlink MAVLink 2 codec with our identity, that never writes anywhere by itself."""
-    mav = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
+    mav = _Codec(_NullFile(), srcSystem=sysid, srcComponent=compid)
     mav.robust_parsing = True
     return mav
 
@@ -115,6 +138,7 @@ class UdpLink:
         self._poll = select.poll()
         self._poll.register(self.sock, select.POLLIN)
         self.sent = self.received = self.bad = 0
+        self.last_datagrams = 0
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -210,7 +234,7 @@ class UdpLink:
         """The messages waiting in the socket (in at most max_datagrams datagrams, if given), decoded, with their
         sender."""
         out = []
-        taken = 0
+        taken = self.last_datagrams = 0  # last_datagrams: how many this call read
         while max_datagrams is None or taken < max_datagrams:
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -219,6 +243,7 @@ class UdpLink:
             except ConnectionRefusedError:
                 continue
             taken += 1
+            self.last_datagrams = taken
             if self.learn_peer and self.remote is None:
                 self.remote = addr
             parser = self._parsers.get(addr)

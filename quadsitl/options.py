@@ -117,5 +117,12 @@ def add_log_arguments(p: argparse.ArgumentParser, where: str = "the MCAP log goe
                         "MAVLink messages are always logged whole")
 
 
+def add_signing_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--signing-key", metavar="PASSPHRASE|HEXKEY|@FILE", default=None,
+                   help="MAVLink 2 signing on the ground links: the key is SHA-256 of PASSPHRASE (as MAVProxy's "
+                        "'signing setup' makes it), or 64 hex digits, or read from FILE; kept per instance next to "
+                        "the parameters")
+
+
 def is_lockstep(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "lockstep", False) or getattr(args, "speed", 1.0) is None)

@@ -102,6 +102,7 @@ class VehicleSpec:
     autopilot_args: list[str] = field(default_factory=list)
     quiet: bool = False
     stats_file: str | None = None
+    signing_key: str | None = None  # --signing-key of the autopilot: PASSPHRASE, 64 hex digits or @FILE
 
     @property
     def ports(self) -> InstancePorts:
@@ -152,6 +153,8 @@ class VehicleSpec:
             cmd.append("--no-log-hil")  # the plant logs the link between them: once per vehicle, where it has time
         if self.quiet:
             cmd.append("--quiet")
+        if self.signing_key:
+            cmd += ["--signing-key", self.signing_key]
         return cmd + self.autopilot_args
 
     def _log_args(self) -> list[str]:

@@ -54,6 +54,7 @@ class RunOptions:
     mass_scale: float = 1.0  # plant mass and inertia offsets (campaigns)
     inertia_scale: float = 1.0
     extra: dict | None = None  # recorded in the report as "parameters" (campaign draws)
+    signing_key: str | None = None  # MAVLink 2 signing on the ground links (--signing-key)
 
 
 # --- loading ---------------------------------------------------------------------------------------------------------
@@ -144,7 +145,7 @@ def build_simulation(scenario, mission, run_dir: Path, options: RunOptions, spee
         gcs_loss=gcs_loss, mass_scale=options.mass_scale, inertia_scale=options.inertia_scale,
         params=dict(scenario.params), script=f"wait {options.arm_at_s!r}; arm",
         log_dir=str(run_dir) if options.log or gcs_loss else None, output=str(run_dir / "processes.log"),
-        gcs_heartbeat=True, autopilot_args=["--no-param-file"], quiet=False)
+        gcs_heartbeat=True, autopilot_args=["--no-param-file"], quiet=False, signing_key=options.signing_key)
 
 
 class Progress:
@@ -408,6 +409,7 @@ def add_run_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("--no-plots", action="store_true", help="no PNG plots")
     q.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
     q.add_argument("--quiet", action="store_true", help="no progress line")
+    options.add_signing_argument(q)
     from quadsitl.log import live
 
     live.add_arguments(q)
@@ -439,7 +441,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         report = fly(scenario, mission, out, RunOptions(speed=args.speed, arm_at_s=args.arm_at,
                                                         log=not args.no_log, plots=not args.no_plots,
-                                                        quiet=args.quiet))
+                                                        quiet=args.quiet, signing_key=args.signing_key))
     finally:
         if view:
             os.environ.pop(RERUN_ENV, None)

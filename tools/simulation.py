@@ -145,6 +145,7 @@ class Simulation:
     gcs_loss: tuple[float, float] | None = None  # (at, duration) s of sim time: the ground link carries nothing
     gcs_heartbeat: bool = False  # send GCS heartbeats (2 Hz wall) as a ground station does
     quiet: bool = False  # True: the processes print no status lines (to `output`)
+    signing_key: str | None = None  # MAVLink 2 signing: the autopilot's --signing-key, and this side signs too
 
     def __post_init__(self):
         self.mav = None
@@ -191,7 +192,8 @@ class Simulation:
                            params=dict(self.params), simulator_port=self.sim_port, gcs_port=self.gcs_port,
                            api_port=self.api_port, truth_out=[f"127.0.0.1:{self._truth_link.local[1]}"],
                            log_dir=self.log_dir, no_log=self.log_dir is None, plant_args=self._plant_args(),
-                           autopilot_args=self._autopilot_args(), stats_file=self._stats_path, quiet=self.quiet)
+                           autopilot_args=self._autopilot_args(), stats_file=self._stats_path, quiet=self.quiet,
+                           signing_key=self.signing_key)
         self.spec = spec
         self._out = open(self.output, "w") if self.output else tempfile.TemporaryFile("w+")
         self._procs = VehicleProcesses(spec, stdout=self._out, stderr=self._out).start()
@@ -207,6 +209,10 @@ class Simulation:
                 raise SimulationTimeout(f"the {exited[0]} exited ({exited[1]}) while starting:\n" + self.output_text())
             if time.monotonic() > deadline:
                 raise SimulationTimeout("no HEARTBEAT from the autopilot within 60 s of starting:\n" + self.output_text())
+        if self.signing_key:  # now: pymavlink starts a new codec when it first sees MAVLink 2, and the key with it
+            from autopilot.gcs.signing import key_from_text
+
+            self.mav.setup_signing(key_from_text(self.signing_key), sign_outgoing=True)
 
     def _plant_args(self) -> list[str]:
         args = []

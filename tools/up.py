@@ -29,6 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where every vehicle sends GCS telemetry (default 14550, QGroundControl's)")
     p.add_argument("--mavlink", metavar="URL", action="append", default=[],
                    help="extra autopilot link (udpout:HOST:PORT, udpin:HOST:PORT)")
+    options.add_signing_argument(p)
     options.add_log_arguments(p, "the MCAP logs go", rate=None)
     from quadsitl.log import live
 
@@ -55,7 +56,7 @@ def _specs(args: argparse.Namespace):
                            turbulence=args.turbulence, noise=not args.no_noise, duration=args.duration,
                            estimator=args.estimator, script=args.script, params=params,
                            extra_links=list(args.mavlink), log_dir=args.log_dir, no_log=args.no_log,
-                           log_rate=args.log_rate, gcs_port=args.gcs_port)
+                           log_rate=args.log_rate, gcs_port=args.gcs_port, signing_key=args.signing_key)
         check_udp_port_free(spec.sim_port, f"vehicle {i + 1} simulator")
         specs.append(spec)
     return specs

@@ -21,10 +21,12 @@ PEERS_PER_LINK = 8  # telemetry goes to at most this many peers of a link: HEART
 PEER_STATE_PER_LINK = 64  # senders remembered per link (least recently heard forgotten first)
 MAX_STATUSTEXT = 50
 STREAM_STAGGER_US = 4_000  # a link's streams start this far apart (one 250 Hz frame), so no frame sends them all
-# The ground links' share of a frame: what arrives beyond it is read and dropped (counted), never queued, so a flood
-# costs the control loop a bounded time however fast it comes.
+# The ground links' share of a frame: a burst waits in the socket for the next frames; a flood (the share used up
+# frame after frame) is read and dropped (counted), never queued by us, so it costs the control loop a bounded time
+# however fast it comes.
 MESSAGES_PER_FRAME = 16  # datagrams handled per link per service() call (4,000/s per link at 250 Hz)
 SERVICE_BUDGET_S = 0.002  # wall time one service() call may spend handling what arrived, all links together
+FLOOD_FRAMES = 25  # a link that filled its share this many calls in a row is flooded: what is left gets dropped
 DRAIN_PER_FRAME = 4096  # datagrams read and dropped per link per call at most (the kernel drops beyond its buffer)
 REFUSALS_PER_S = 3  # STATUSTEXTs of one kind per wall second; the rest are counted and the count said later
 REFUSAL_KINDS = 64  # kinds remembered for the limit
@@ -112,6 +114,7 @@ class GroundLink:
     peers: OrderedDict = field(default_factory=OrderedDict)  # Address → Peer, least recently heard first
     schedule: Schedule = field(default_factory=Schedule)  # the default remote's and every peer's without their own
     dropped: int = 0  # datagrams read and dropped beyond the per-frame budget
+    full_calls: int = 0  # service() calls in a row that used this link's whole share
 
     def heard(self, addr: Address, now_wall: float) -> Peer:
         peer = self.peers.get(addr)
@@ -230,6 +233,7 @@ class GroundInterface:
         self.blackout: tuple[int, int] | None = None  # sim µs window of a simulated link loss
         self._statustext_id = 0
         self._refusals = RefusalLimit()
+        self._first_link = 0
         self._suppressed_check_wall = 0.0
         self.handler_errors = 0  # messages whose handler raised (caught here, said once per message type)
         self._handler_errors_said: set[str] = set()
@@ -349,14 +353,17 @@ class GroundInterface:
             return
         blackout = self.in_blackout()
         end = time.perf_counter() + budget_s
-        for gl in self.links:
-            if time.perf_counter() < end:
-                for msg, addr in gl.udp.receive(MESSAGES_PER_FRAME):
-                    if not blackout:
-                        self.dispatch(msg, (gl, addr))
-                    if time.perf_counter() >= end:
-                        break
-            gl.dropped += gl.udp.discard(DRAIN_PER_FRAME)
+        self._first_link = (self._first_link + 1) % len(self.links)  # who goes first takes turns
+        for gl in self.links[self._first_link:] + self.links[:self._first_link]:
+            if time.perf_counter() >= end:
+                break  # the rest waits for the next call
+            received = gl.udp.receive(MESSAGES_PER_FRAME)
+            for msg, addr in received:
+                if not blackout:
+                    self.dispatch(msg, (gl, addr))
+            gl.full_calls = gl.full_calls + 1 if gl.udp.last_datagrams >= MESSAGES_PER_FRAME else 0
+            if gl.full_calls >= FLOOD_FRAMES:
+                gl.dropped += gl.udp.discard(DRAIN_PER_FRAME)
 
     def dispatch(self, msg, source: tuple[GroundLink, Address]) -> None:
         """One decoded message to its handler. Nothing a peer sends can raise out of here: a handler that fails is
