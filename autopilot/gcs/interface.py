@@ -28,6 +28,7 @@ MESSAGES_PER_FRAME = 16  # datagrams handled per link per service() call (4,000/
 SERVICE_BUDGET_S = 0.002  # wall time one service() call may spend handling what arrived, all links together
 FLOOD_FRAMES = 25  # a link that filled its share this many calls in a row is flooded: what is left gets dropped
 DRAIN_PER_FRAME = 4096  # datagrams read and dropped per link per call at most (the kernel drops beyond its buffer)
+MIN_INTERVAL_US = 4_000  # SET_MESSAGE_INTERVAL below one 250 Hz frame: every frame
 REFUSALS_PER_S = 3  # STATUSTEXTs of one kind per wall second; the rest are counted and the count said later
 REFUSAL_KINDS = 64  # kinds remembered for the limit
 
@@ -420,7 +421,7 @@ class GroundInterface:
         if interval_us == 0:
             schedule.set_interval(name, None)  # back to the default rate
         else:
-            schedule.set_interval(name, -1 if interval_us < 0 else int(interval_us))
+            schedule.set_interval(name, -1 if interval_us < 0 else max(MIN_INTERVAL_US, int(interval_us)))
             schedule.next_due_us[name] = 0
         return True
 
