@@ -218,9 +218,15 @@ def test_refusals_are_rate_limited_and_the_rest_counted():
                      source)
     said = [e.text for e in ap.commander.events[before:]]
     assert 1 <= len(said) <= 5 and all("PARAM_SET refused" in t for t in said)
+    # what the commander says itself about a refused command (here: no mission to fly) is held to the limit too
+    before_modes = len(ap.commander.events)
+    for _ in range(500):
+        gcs.dispatch(M.MAVLink_command_long_message(SYSID, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 4, 0, 0, 0, 0),
+                     source)
+    assert 1 <= len(ap.commander.events) - before_modes <= 5
     gcs._refusals.kinds["PARAM_SET"][0] -= 1.0  # a second later
     gcs._say_suppressed(time.monotonic() + 1.0)
-    assert any("more PARAM_SET refusals not shown" in e.text for e in ap.commander.events[before:])
+    assert any("more STATUSTEXTs about PARAM_SET not shown" in e.text for e in ap.commander.events[before:])
     gcs.close()
     ap.hil.close()
 

@@ -29,7 +29,7 @@ SERVICE_BUDGET_S = 0.002  # wall time one service() call may spend handling what
 FLOOD_FRAMES = 25  # a link that filled its share this many calls in a row is flooded: what is left gets dropped
 DRAIN_PER_FRAME = 4096  # datagrams read and dropped per link per call at most (the kernel drops beyond its buffer)
 MIN_INTERVAL_US = 4_000  # SET_MESSAGE_INTERVAL below one 250 Hz frame: every frame
-REFUSALS_PER_S = 3  # STATUSTEXTs of one kind per wall second; the rest are counted and the count said later
+REFUSALS_PER_S = 5  # STATUSTEXTs of one kind per wall second; the rest are counted and the count said later
 REFUSAL_KINDS = 64  # kinds remembered for the limit
 
 
@@ -235,6 +235,7 @@ class GroundInterface:
         self._statustext_id = 0
         self._refusals = RefusalLimit()
         self._first_link = 0
+        self._dispatching = False  # in a handler: what it says is limited per message type (dispatch)
         self._suppressed_check_wall = 0.0
         self.handler_errors = 0  # messages whose handler raised (caught here, said once per message type)
         self._handler_errors_said: set[str] = set()
@@ -287,7 +288,7 @@ class GroundInterface:
     def refusal(self, kind: str, text: str) -> None:
         """Say why something a peer sent was refused: at most REFUSALS_PER_S a second per kind (the count of the
         rest is said when its second is over), so a flood of bad input gets a trickle of answers, not a flood."""
-        if self._refusals.allow(kind, time.monotonic()):
+        if self._dispatching or self._refusals.allow(kind, time.monotonic()):  # (dispatch holds its own limit)
             self.ap.commander.say(text, mavlink.MAV_SEVERITY_WARNING)
 
     def _say_suppressed(self, now_wall: float) -> None:
@@ -295,7 +296,7 @@ class GroundInterface:
             return
         self._suppressed_check_wall = now_wall
         for kind, count in self._refusals.suppressed(now_wall):
-            self.ap.commander.say(f"{count} more {kind} refusals not shown", mavlink.MAV_SEVERITY_WARNING)
+            self.ap.commander.say(f"{count} more STATUSTEXTs about {kind} not shown", mavlink.MAV_SEVERITY_WARNING)
 
     def _state_changed(self, what: str) -> None:
         self.send(telemetry.heartbeat(self.ap))  # at once on arming and mode changes: tools read state from it
@@ -380,14 +381,28 @@ class GroundInterface:
         handler = self.handlers.get(kind)
         if handler is None:
             return
+        commander = self.ap.commander
+        said = commander.say
+        limit = self._refusals
+        what = f"{kind} {msg.command}" if kind.startswith("COMMAND_") else kind
+
+        def say_within_limit(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+            if limit.allow(what, time.monotonic()):  # what the commander says about a flood of one kind: a trickle
+                said(text, severity)
+
+        commander.say = say_within_limit
+        self._dispatching = True
         try:
             handler(msg, source)
         except Exception as exc:  # a defect, not the sender's fault: keep flying, say it once, count it
             self.handler_errors += 1
             if kind not in self._handler_errors_said:
                 self._handler_errors_said.add(kind)
-                self.ap.commander.say(f"{kind} handling failed ({type(exc).__name__}: {exc}); message ignored",
-                                      mavlink.MAV_SEVERITY_ERROR)
+                said(f"{kind} handling failed ({type(exc).__name__}: {exc}); message ignored",
+                     mavlink.MAV_SEVERITY_ERROR)
+        finally:
+            del commander.say  # the commander's own again
+            self._dispatching = False
 
     # --- small handlers -----------------------------------------------------------------------------------------
     def _on_heartbeat(self, msg, source) -> None:
