@@ -72,6 +72,7 @@ class Simulation(Commands, Waits):
     gcs_loss: tuple[float, float] | None = None  # (at, duration) s of sim time: the ground link carries nothing
     gcs_heartbeat: bool = False  # send GCS heartbeats (2 Hz wall) as a ground station does
     quiet: bool = False  # True: the processes print no status lines (to `output`)
+    signing_key: str | None = None  # MAVLink 2 signing: the autopilot's --signing-key, and this side signs too
 
     def __post_init__(self):
         self.ground = GroundLink()
@@ -108,6 +109,10 @@ class Simulation(Commands, Waits):
             if time.monotonic() > deadline:
                 raise SimulationTimeout(f"no HEARTBEAT from the autopilot within {START_TIMEOUT_S:g} s of starting:\n"
                                         + self.output_text())
+        if self.signing_key:  # now: pymavlink starts a new codec when it first sees MAVLink 2, and the key with it
+            from autopilot.gcs.signing import key_from_text
+
+            self.mav.setup_signing(key_from_text(self.signing_key), sign_outgoing=True)
 
     def stop(self) -> None:
         if self._run is not None:
