@@ -1,22 +1,29 @@
 """`quadsitl autopilot`: the flight software process, the client end of PX4's simulator API.
 
 Its clock is the HIL_SENSOR timestamp: one sensor frame in, one estimator/commander/controller iteration, one
-HIL_ACTUATOR_CONTROLS out (stamped with the frame's time, as the lockstep contract wants).
+HIL_ACTUATOR_CONTROLS out (stamped with the frame's time, as the lockstep contract wants), then the ground links.
+
+It waits for frames blocked in the kernel, on the simulator and ground sockets at once. It takes frames only from its
+plant, flies the newest one when several wait (and says that it fell behind), answers a repeated frame with its last
+answer, and refuses frames whose time goes back or leaps, or whose values are not finite. While the simulator is
+silent it keeps answering the ground and sending HEARTBEAT (system status critical); simulation time stood still
+meanwhile, so nothing in the flight changes unless the frames resume with a leap in time.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import select
 import sys
 import time
 
 from quadsitl import options
-from quadsitl.mavlink import idle_step
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
-LOCKSTEP_SPIN_S = 0.002  # how long to poll for the next frame in lockstep before sleeping
-LOCKSTEP_GAP_S = 0.001  # frames closer than this (wall) mean lockstep
+MAX_FRAME_LEAP_US = 5_000_000  # a sensor frame this far ahead of the last is refused (a stranger's, or garbage)
+KEEP_ALIVE_S = 0.25  # wall time between looks at the links while the simulator is silent
 CPU_SAMPLE_FRAMES = 64  # frames between reads of the process CPU time for --stats (it misses at most this many)
 
 
@@ -34,9 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--script", metavar="STEPS", help="fly these steps on the sim clock, e.g. 'arm; takeoff 10; land'")
     p.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                    help="set a parameter at start (repeatable)")
-    p.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
+    p.add_argument("--gcs-port", type=options.port_value, default=None, metavar="PORT",
                    help="send GCS telemetry to 127.0.0.1:PORT (default 14550: QGroundControl, MAVProxy)")
-    p.add_argument("--api-port", type=int, default=None, metavar="PORT",
+    p.add_argument("--api-port", type=options.port_value, default=None, metavar="PORT",
                    help="send API telemetry to 127.0.0.1:PORT (default 14540 + instance: MAVSDK)")
     p.add_argument("--mavlink", metavar="URL", action="append", default=[],
                    help="extra ground link: udpout:HOST:PORT (we send first) or udpin:HOST:PORT (we listen)")
@@ -51,21 +58,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="leave the simulator link out of this log: our plant's log has it, both ways (quadsitl up "
                         "and the Python API pass this when both processes log)")
     p.add_argument("--stats", metavar="FILE", help="write frame and CPU statistics as JSON on exit")
+    p.add_argument("--exit-when-done", action="store_true",
+                   help="with --script: exit (code 0) once the script has finished and the vehicle is disarmed")
     p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
 
 
 def parse_param_overrides(items: list[str]) -> dict[str, float]:
+    """--param NAME=VALUE items, each checked against the parameter registry (name known, value in range)."""
+    from autopilot.params import ParamError, Params
     from quadsitl.errors import UserError
 
-    out = {}
+    out, registry = {}, Params()
     for item in items:
         name, sep, value = item.partition("=")
+        name = name.strip()
         if not sep:
             raise UserError(f"--param {item!r}: expected NAME=VALUE")
         try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise UserError(f"--param {item!r}: value must be a number") from None
+            out[name] = registry.set(name, float(value))
+        except ValueError as exc:
+            detail = exc if isinstance(exc, ParamError) else "value must be a number"
+            raise UserError(f"--param {item!r}: {detail}") from None
     return out
 
 
@@ -88,14 +101,17 @@ class Autopilot:
         self._unused_controls = (0.0,) * (16 - self.n)
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
-        self.idle_hooks = []  # deferred work (logging): hook() does one piece, True if it did any
-        self._gcs_due_us = None  # the frame whose ground-link update is still to do
+        self.idle_hooks = []  # logging's deferred work, done after each frame (interim)
+        self.refused_frames = 0  # sensor frames refused: time back or leaping, non-finite values, not from the plant
+        self.skipped_frames = 0  # sensor frames not flown because a newer one was waiting
+        self._said: set[str] = set()
         self.load = 0.0  # share of wall time spent computing frames (SYS_STATUS.load)
         self.first_frame_cpu: float | None = None
         self.last_frame_cpu = 0.0
         self._busy = 0.0
         self._load_wall = time.monotonic()
         self._restart = False
+        self.exit_when_done = False
         self._boot()
 
     def _boot(self) -> None:
@@ -116,7 +132,6 @@ class Autopilot:
         self.last_us: int | None = None
         self.last_answer: bytes | None = None
         self.last_frame_wall = None
-        self.frame_gap_wall = 1.0  # smoothed wall time between frames: tells lockstep from real-time pacing
         self.link_lost = False
         self.frames = 0
         if self.gcs is not None:
@@ -147,14 +162,34 @@ class Autopilot:
     # --- the HIL link -------------------------------------------------------------------------------------------
     def _hello(self) -> None:
         """Until frames flow, tell the plant we are here, and ask for its truth every frame if the estimator uses it,
-        else not at all (the sensor estimator has no use for it; the plant's own log keeps the truth)."""
+        else not at all (the sensor estimator has no use for it; the plant's own log keeps the truth). The request
+        goes first: the plant pairs with its sender, and serves the first frame already as asked."""
         mav = self.mavlink
-        self.hil.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0,
-                                                    mav.MAV_STATE_STANDBY, 3))
         interval_us = 4000 if self.estimator.wants_truth() else -1
         self.hil.send(mav.MAVLink_command_long_message(0, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                        mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, interval_us, 0, 0, 0,
                                                        0, 0))
+        self.hil.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0,
+                                                    mav.MAV_STATE_STANDBY, 3))
+
+    def take_frames(self) -> None:
+        """Everything waiting on the simulator link, from the plant only; of several sensor frames, only the newest
+        is flown (the others are counted and said once: the autopilot fell behind)."""
+        batch = []
+        for msg, addr in self.hil.receive():
+            if addr != self.hil.remote:
+                self._refuse(f"stranger{addr}", f"Ignoring the simulator link from {addr[0]}:{addr[1]}: not our plant")
+                continue
+            batch.append(msg)
+        newest = max((i for i, m in enumerate(batch) if _is_sensor_frame(m)), default=None)
+        for i, msg in enumerate(batch):
+            if i != newest and _is_sensor_frame(msg):  # older, or the same frame twice (resent)
+                if (self.last_us or -1) < msg.time_usec < batch[newest].time_usec:
+                    self.skipped_frames += 1
+                    self._say_once("behind", "Autopilot fell behind the simulator: flying the newest sensor frame, "
+                                             "skipping older ones", self.mavlink.MAV_SEVERITY_WARNING)
+                continue
+            self.handle(msg)
 
     def handle(self, msg) -> None:
         kind = msg.get_type()
@@ -164,7 +199,10 @@ class Autopilot:
         elif kind == "HIL_GPS":
             self.estimator.on_gps(msg, self.last_us or 0)
         elif kind == "HIL_STATE_QUATERNION":
-            self.estimator.on_truth(msg)
+            if all(map(math.isfinite, (*msg.attitude_quaternion, msg.rollspeed, msg.pitchspeed, msg.yawspeed))):
+                self.estimator.on_truth(msg)
+            else:
+                self._refuse("truth", "Refused a ground-truth frame with non-finite values")
         elif kind == "BATTERY_STATUS":
             b = self.commander.battery
             cells = [v for v in msg.voltages if v != 65535]
@@ -188,22 +226,24 @@ class Autopilot:
 
     def _frame(self, msg) -> None:
         t = msg.time_usec
-        now = time.monotonic()
-        if self.last_frame_wall is not None:
-            self.frame_gap_wall += 0.05 * (now - self.last_frame_wall - self.frame_gap_wall)
-        self.last_frame_wall = now
-        if self.link_lost:
-            self.link_lost = False
-            self._link_back()
-        # the last frame's ground-link update and telemetry, what idle time did not cover, before anything of this
-        # frame: a ground station sees the same order of messages at any speed (mission tests time events by it)
-        self._update_gcs()
-        if self.gcs is not None:
-            self.gcs.send_due()
         if self.last_us is not None and t <= self.last_us:
-            if self.last_answer:  # a resent frame: answer it again, change nothing
+            if t == self.last_us and self.last_answer:  # a resent frame: answer it again, change nothing
+                self.hil.send_bytes(self.last_answer)
+            else:
+                self._refuse("back", f"Refused a sensor frame whose time goes back ({t / 1e6:.3f} s after "
+                                     f"{self.last_us / 1e6:.3f} s)")
+            return
+        if self.last_us is not None and t - self.last_us > MAX_FRAME_LEAP_US:
+            self._refuse("leap", f"Refused a sensor frame whose time leaps {(t - self.last_us) / 1e6:.3g} s ahead")
+            return
+        if not all(map(math.isfinite, _sensor_values(msg))):
+            self._refuse("nonfinite", "Refused a sensor frame with non-finite values; holding the last command")
+            if self.last_answer:
                 self.hil.send_bytes(self.last_answer)
             return
+        self.last_frame_wall = time.monotonic()
+        if self.link_lost:
+            self._link_back(t)
         dt = 0.0 if self.last_us is None else (t - self.last_us) * 1e-6
         if self.last_us is None:
             self.first_frame_cpu = self.last_frame_cpu = time.process_time()
@@ -223,13 +263,28 @@ class Autopilot:
         self.frames += 1
         self.failsafes.update(t)
         if self.gcs is not None:
-            self._gcs_due_us = t  # telemetry and the ground links: while the plant steps (see _idle)
+            self.gcs.update(t)
+            self.gcs.send_due()
         for hook in self.frame_hooks:
             hook(self, t)
+        for hook in self.idle_hooks:
+            while hook():
+                pass
         if self._restart:
             self._restart = False
             self.commander.say("Rebooting the autopilot")
             self._boot()
+        if self.exit_when_done and self.script is not None and self.script.finished and not self.commander.armed:
+            raise ScriptDone
+
+    def _refuse(self, key: str, text: str) -> None:
+        self.refused_frames += 1
+        self._say_once(key, text, self.mavlink.MAV_SEVERITY_WARNING)
+
+    def _say_once(self, key: str, text: str, severity: int) -> None:
+        if key not in self._said and len(self._said) < 64:
+            self._said.add(key)
+            self.commander.say(text, severity)
 
     def send_actuators(self, t: int, motors) -> None:
         mav = self.mavlink
@@ -238,58 +293,65 @@ class Autopilot:
         self.last_answer = self.hil.send_values(mav.MAVLink_hil_actuator_controls_message,
                                                 (t, 1, *motors, *self._unused_controls, mode))
 
-    def _link_back(self) -> None:
-        c = self.commander
-        self.commander.say("Simulator link regained")
+    def _link_back(self, t: int) -> None:
+        """Frames again after a wall-clock silence. In lockstep simulation time stood still with them: nothing was
+        missed. Only a leap in simulation time (a free-running plant) means the vehicle flew blind meanwhile."""
+        self.link_lost = False
+        c, gap_s = self.commander, (t - (self.last_us or t)) * 1e-6
+        if gap_s <= self.params["COM_HIL_LOSS_T"]:
+            c.say(f"Simulator link regained (simulation time paused with it: {gap_s * 1e3:.0f} ms)")
+            return
+        c.say(f"Simulator link regained after {gap_s:.2f} s of simulation time", self.mavlink.MAV_SEVERITY_CRITICAL)
         if c.armed and c.landed.name != "ON_GROUND":
             c.set_mode(c.mode.__class__.LAND, "simulator link was lost")
         elif c.armed:
             c.disarm(force=True, reason="simulator link was lost")
 
-    def _update_gcs(self) -> bool:
-        """The ground-link update of the last frame, if it is still to do; True if it was."""
-        if self._gcs_due_us is None:
-            return False
-        t, self._gcs_due_us = self._gcs_due_us, None
-        self.gcs.update(t)
-        return True
-
-    def _idle(self) -> bool:
-        """One piece of deferred work (the frame's ground-link update first, then logging); False when none is left.
-
-        The answer to the plant leaves first; what does not change it waits for the time the plant steps, so in
-        lockstep it adds nothing to the frame."""
-        if self._update_gcs():
-            return True
-        if self.gcs is not None and self.gcs.send_next():
-            return True
-        return idle_step(self.idle_hooks)
-
     def run(self) -> None:
+        """Wait for frames and ground messages, blocked in the kernel; fly each frame as it comes."""
+        poller = select.poll()
+        hil_fd = self.hil.fileno()
+        poller.register(hil_fd, select.POLLIN)
+        for sock in (self.gcs.sockets() if self.gcs is not None else ()):
+            poller.register(sock, select.POLLIN)
         hello_at = 0.0
-        loss_s = self.params["COM_HIL_LOSS_T"]
         while True:
             now = time.monotonic()
             if self.last_us is None and now >= hello_at:
                 self._hello()
                 hello_at = now + 0.25
-            # in lockstep the next frame follows within microseconds of our answer: poll for it briefly rather than
-            # sleep (waking from select costs ~80 µs on a VM); at real-time pace frames are ms apart: just sleep
-            spin = LOCKSTEP_SPIN_S if self.frame_gap_wall < LOCKSTEP_GAP_S else 0.0
-            if self.hil.wait(0.05, spin=spin, idle=self._idle):
-                for msg, _ in self.hil.receive():
-                    self.handle(msg)
-            elif self.gcs is not None:
-                self.gcs.poll()  # keep answering the ground while the simulator is paused
+            ready = poller.poll(KEEP_ALIVE_S * 1e3)
+            if any(fd == hil_fd for fd, _ in ready):
+                self.take_frames()
+            now = time.monotonic()
+            silent = self.last_frame_wall is None or now - self.last_frame_wall > KEEP_ALIVE_S
+            if self.gcs is not None and silent:  # no frames to carry the ground work: do it here
+                self.gcs.poll()
+                self.gcs.keep_alive()
                 self.gcs.send_due()
-            if (self.last_frame_wall is not None and not self.link_lost
-                    and time.monotonic() - self.last_frame_wall > loss_s):
+            loss_s = self.params["COM_HIL_LOSS_T"]
+            if self.last_frame_wall is not None and not self.link_lost and now - self.last_frame_wall > loss_s:
                 self.link_lost = True
-                self.commander.say(f"Simulator link lost: no sensor frame for {loss_s:g} s",
+                self.commander.say(f"Simulator link lost: no sensor frame for {loss_s:g} s (wall); waiting for it",
                                    self.mavlink.MAV_SEVERITY_CRITICAL)
 
 
-def build_autopilot(args: argparse.Namespace) -> Autopilot:
+class ScriptDone(Exception):
+    """The flight script has finished and the vehicle is disarmed (--exit-when-done)."""
+
+
+def _is_sensor_frame(msg) -> bool:
+    return msg.get_type() == "HIL_SENSOR" and getattr(msg, "id", 0) == 0
+
+
+def _sensor_values(msg) -> tuple:
+    return (msg.xacc, msg.yacc, msg.zacc, msg.xgyro, msg.ygyro, msg.zgyro, msg.xmag, msg.ymag, msg.zmag,
+            msg.abs_pressure, msg.diff_pressure, msg.pressure_alt, msg.temperature)
+
+
+def build_autopilot(args: argparse.Namespace, links: list | None = None, before_ground=None) -> Autopilot:
+    """The autopilot of these arguments; links: ground_links(args) if computed already; before_ground(): called
+    just before the ground links bind."""
     from autopilot.estimator import ComplementaryEstimator, TruthEstimator
     from autopilot.params import ParamError, Params
     from autopilot.script import ScriptRunner, parse
@@ -331,20 +393,29 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
     plant = parse_endpoint(args.plant) if args.plant else (HOST, ports.simulator)
     autopilot = Autopilot(airframe, params, make_estimator, plant, ports.sysid, script, quiet=args.quiet,
                           param_file=None if args.no_param_file else param_file, control=args.control)
+    autopilot.exit_when_done = args.exit_when_done
+    if before_ground is not None:
+        before_ground()
     if not args.no_gcs:
         from autopilot.gcs import GroundInterface
-        from tools.launch import local_port_or_any
-        from quadsitl.mavlink import LinkUrl
 
-        links = [("gcs", LinkUrl("udpout", (HOST, args.gcs_port or GCS_PORT)),
-                  (HOST, local_port_or_any(GCS_LOCAL_PORT + args.instance))),
-                 ("api", LinkUrl("udpout", (HOST, args.api_port or ports.api)),
-                  (HOST, local_port_or_any(API_LOCAL_PORT + args.instance)))]
-        links += [(f"link{i}", LinkUrl.parse(url), (HOST, 0)) for i, url in enumerate(args.mavlink)]
-        autopilot.gcs = GroundInterface(autopilot, links)
+        autopilot.gcs = GroundInterface(autopilot, links if links is not None else ground_links(args))
         if args.gcs_loss:
             autopilot.gcs.blackout = _window(args.gcs_loss)
     return autopilot
+
+
+def ground_links(args: argparse.Namespace) -> list:
+    """(name, url, local address) of each ground link: GCS and API as PX4 SITL has them, then --mavlink ones."""
+    from quadsitl.mavlink import LinkUrl
+    from quadsitl.ports import local_port_or_any
+
+    ports = InstancePorts(args.instance)
+    links = [("gcs", LinkUrl("udpout", (HOST, args.gcs_port or GCS_PORT)),
+              (HOST, local_port_or_any(GCS_LOCAL_PORT + args.instance))),
+             ("api", LinkUrl("udpout", (HOST, args.api_port or ports.api)),
+              (HOST, local_port_or_any(API_LOCAL_PORT + args.instance)))]
+    return links + [(f"link{i}", LinkUrl.parse(url), (HOST, 0)) for i, url in enumerate(args.mavlink)]
 
 
 def _window(text: str) -> tuple[int, int]:
@@ -361,24 +432,38 @@ def _window(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.process import settle_heap
-    from quadsitl.stopping import stop_on_signals
-
+    from autopilot.herald import Herald
     from quadsitl.log.recorders import attach_autopilot_log
+    from quadsitl.process import preparing, settle_heap, stop_on_signals
 
-    autopilot = build_autopilot(args)
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(f"autopilot: {text}", file=sys.stderr, flush=True)
+
     stop_on_signals()
+    links = [] if args.no_gcs else ground_links(args)
+    herald = Herald(links, InstancePorts(args.instance).sysid).start()  # the vehicle shows while it prepares
+    try:
+        with preparing(say, "preparing the flight software: compiling the estimator and control kernels"):
+            autopilot = build_autopilot(args, links, before_ground=herald.stop)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        herald.stop()
     close_log = attach_autopilot_log(autopilot, args)
-    if not args.quiet:
-        print(f"autopilot: airframe {autopilot.airframe.name}, estimator {autopilot.estimator.name}, simulator at "
-              f"udp {autopilot.hil.remote[0]}:{autopilot.hil.remote[1]}", file=sys.stderr, flush=True)
+    say(f"airframe {autopilot.airframe.name}, estimator {autopilot.estimator.name}, simulator at "
+        f"udp {autopilot.hil.remote[0]}:{autopilot.hil.remote[1]}")
     settle_heap()
     try:
         autopilot.run()
     except KeyboardInterrupt:
-        pass
+        pass  # Ctrl-C or SIGTERM: a clean stop
+    except ScriptDone:
+        say("script finished and disarmed: exiting")
     finally:
         close_log()
         if args.stats:
             autopilot.write_stats(args.stats)
+        if autopilot.refused_frames or autopilot.skipped_frames:
+            say(f"sensor frames refused {autopilot.refused_frames}, skipped {autopilot.skipped_frames}")
     return 0

@@ -19,7 +19,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl import mavlink_fast
 from quadsitl.errors import UserError
-from quadsitl.stopping import STOP
 
 Address = tuple[str, int]
 # (link name, "in"|"out", raw bytes, message or None: see send_values; mavlink_fast.decode(raw) gives it)
@@ -81,21 +80,6 @@ def bind_udp(address: Address, what: str) -> socket.socket:
     sock.setblocking(False)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
     return sock
-
-
-def idle_step(hooks) -> bool:
-    """Do one piece of deferred work from the first of `hooks` that has any (each hook() returns True if it did).
-    A Ctrl-C or SIGTERM that comes during it stops the process at its end (quadsitl.stopping)."""
-    STOP.holding = True
-    try:
-        for hook in hooks:
-            if hook():
-                return True
-        return False
-    finally:
-        STOP.holding = False
-        if STOP.pending:
-            STOP.raise_pending()
 
 
 class UdpLink:
@@ -174,35 +158,11 @@ class UdpLink:
         except (BlockingIOError, ConnectionRefusedError, OSError):
             pass  # a UDP peer that is not there yet; MAVLink is lossy by design
 
-    def wait(self, timeout: float, spin: float = 0.0, idle=None) -> bool:
-        """Wait until a datagram is readable or timeout seconds pass.
-
-        `idle()`, if given, is called first, again and again while nothing is readable and it returns True: deferred
-        work (logging) done in the time the peer computes. With `spin` > 0, then poll for that long, yielding the CPU
-        between polls: in lockstep the peer answers within microseconds, and waking a process that sleeps in select()
-        costs ~80 µs on a virtual machine.
-        """
-        if idle is not None:
-            started = time.perf_counter()
-            while not self._poll.poll(0):
-                if not idle():
-                    break
-            else:
-                return True
-            timeout -= time.perf_counter() - started
-        if spin > 0:
-            end = time.perf_counter() + min(spin, timeout)
-            poll = self._poll
-            while True:
-                if poll.poll(0):
-                    return True
-                if time.perf_counter() >= end:
-                    break
-                os.sched_yield()
-            timeout -= spin
-            if timeout <= 0:
-                return False
-        readable, _, _ = select.select([self.sock], [], [], max(timeout, 0.0))
+    def wait(self, timeout: float) -> bool:
+        """Block until a datagram is readable or timeout seconds pass; True if one is. A waiting process sleeps in
+        the kernel: on a busy machine the CPU it does not take is the one its peer needs (polling for the peer's
+        answer instead halved a quiet machine's round trip and made a loaded one's a hundred times longer)."""
+        readable, _, _ = select.select((self.sock,), (), (), max(timeout, 0.0))  # µs resolution (poll's is ms)
         return bool(readable)
 
     def receive(self) -> list[tuple[object, Address]]:

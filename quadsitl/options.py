@@ -53,6 +53,32 @@ def positive(text: str) -> float:
     return value
 
 
+def port_value(text: str) -> int:
+    """A UDP/TCP port number, 1..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number 1..65535, got {text!r}") from None
+    if not 0 < value < 65536:
+        raise argparse.ArgumentTypeError(f"expected a port number 1..65535, got {value}")
+    return value
+
+
+def writable_dir(text: str) -> str:
+    """A directory the logs can go to: made if missing, and checked writable now, before anything starts."""
+    import os
+    import tempfile
+
+    try:
+        os.makedirs(text, exist_ok=True)
+        with tempfile.TemporaryFile(dir=text):
+            pass
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a directory we can write logs to "
+                                         f"({exc.strerror or exc})") from None
+    return text
+
+
 def home_value(text: str) -> GeoPoint:
     try:
         return GeoPoint.parse(text)
@@ -81,9 +107,10 @@ def add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
 def add_timing_arguments(p: argparse.ArgumentParser) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--speed", type=speed_value, default=1.0, metavar="X",
-                       help="real-time factor, paced by the wall clock (default 1); 'max' = lockstep")
+                       help="lockstep paced to the wall clock times X (default 1); if the machine cannot keep up, "
+                            "simulation time falls behind and the flight stays the same; 'max' = --lockstep")
     group.add_argument("--lockstep", action="store_true",
-                       help="advance only when the autopilot answers each sensor frame (as fast as it can)")
+                       help="lockstep as fast as the pair can go (each sensor frame waits for the autopilot's answer)")
 
 
 def add_world_arguments(p: argparse.ArgumentParser) -> None:
@@ -107,7 +134,7 @@ AUTOPILOT_LOG_RATE_HZ = 50.0
 def add_log_arguments(p: argparse.ArgumentParser, where: str = "the MCAP log goes",
                       rate: float | None = DEFAULT_LOG_RATE_HZ) -> None:
     """--log-dir, --no-log and --log-rate; rate None: each process's own default."""
-    p.add_argument("--log-dir", metavar="DIR", help=f"where {where} (default logs/)")
+    p.add_argument("--log-dir", metavar="DIR", type=writable_dir, help=f"where {where} (default logs/)")
     p.add_argument("--no-log", action="store_true", help="write no log")
     default = (f"{rate:g}" if rate is not None else
                f"{DEFAULT_LOG_RATE_HZ:g} for the plant, {AUTOPILOT_LOG_RATE_HZ:g} for the autopilot")
@@ -118,4 +145,10 @@ def add_log_arguments(p: argparse.ArgumentParser, where: str = "the MCAP log goe
 
 
 def is_lockstep(args: argparse.Namespace) -> bool:
+    """As fast as possible (--lockstep or --speed max); paced runs are lockstep too, only slower."""
     return bool(getattr(args, "lockstep", False) or getattr(args, "speed", 1.0) is None)
+
+
+def pace(args: argparse.Namespace) -> float | None:
+    """The wall-clock pace asked for: the speed factor, None for as fast as possible."""
+    return None if is_lockstep(args) else args.speed

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass
 
 HOST = "127.0.0.1"
@@ -31,3 +32,13 @@ class InstancePorts:
     @property
     def api(self) -> int:
         return API_PORT + self.instance
+
+
+def local_port_or_any(port: int, host: str = HOST) -> int:
+    """The conventional local port if it is free, else 0 (any): the peer replies to whichever we send from."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return 0
+    return port

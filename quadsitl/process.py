@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
+import time
+from contextlib import contextmanager
 from types import ModuleType
 from typing import Callable
 
@@ -24,6 +28,44 @@ def settle_heap() -> None:
     gc.collect()
     gc.freeze()
     gc.set_threshold(*GC_THRESHOLDS)
+
+
+def stop_on_signals() -> None:
+    """SIGINT and SIGTERM stop the process the same way: the first raises KeyboardInterrupt, so that `finally`
+    blocks finish the logs; any further one (a second Ctrl-C, `up`'s SIGTERM after the terminal's SIGINT) is
+    ignored while the process stops."""
+    stopping = False
+
+    def _stop(signum, frame):
+        nonlocal stopping
+        if not stopping:
+            stopping = True
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+
+
+def ignore_signals() -> None:
+    """From here on the process is stopping anyway: SIGINT and SIGTERM change nothing (its children get their own)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+@contextmanager
+def preparing(say: Callable[[str], None], what: str, after_s: float = 1.0):
+    """Say `what` if the block is still running after `after_s` (compiling on a first start), and how long it took;
+    a warm start says nothing."""
+    started = time.monotonic()
+    timer = threading.Timer(after_s, say, (f"{what} (once: the compiled code is cached for the next start) ...",))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        if time.monotonic() - started > after_s:
+            say(f"ready after {time.monotonic() - started:.1f} s")
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -1,22 +1,30 @@
 """The plant's side of PX4's simulator API: serve sensor frames, take actuator commands, advance physics.
 
 One frame = HIL_SENSOR (+ HIL_GPS when a fix is due, + HIL_STATE_QUATERNION at the truth rate), then the command for
-that frame, then `physics_rate / hil_rate` physics steps. Two ways to pace it:
+that frame, then `physics_rate / hil_rate` physics steps. Time is kept as PX4's lockstep keeps it:
 
-- real time (`speed` = X): frames leave on a wall-clock schedule, X times faster than real time; the newest actuator
-  message received is the command. Sim time runs whether or not an autopilot is there.
-- lockstep: each frame waits for the HIL_ACTUATOR_CONTROLS that answers it (its time_usec equals the frame's), then
-  advances. Before the first answer the plant resends frame 0 unchanged, so when the autopilot joins changes nothing:
-  the same seed gives the same flight, bit for bit, at any speed.
+- paced lockstep (the default, `speed` = X): each frame waits for the HIL_ACTUATOR_CONTROLS that answers it (its
+  time_usec equals the frame's), and frames are paced to the wall clock times X. When the pair cannot keep up,
+  simulation time falls behind the wall clock, never the control loop behind the physics: the flight is the same at
+  any speed, only the achieved factor drops (said once, and in the stop line).
+- lockstep as fast as possible (`speed` None): the same without the pacing.
+- free-run (`free_run`, only when asked): frames leave on the wall-clock schedule whether answered or not and the
+  newest command is used, for an autopilot that does not answer every frame. There, a peer silent for
+  `link_timeout_s` of sim time is lost: the last command is held for `hold_s`, then the motors spin down.
 
-The plant is a UDP server. It pairs with the first peer that writes to it (or a configured address), ignores and counts
-everyone else, and never lets a non-finite or out-of-range actuator value reach the physics. If the paired peer goes
-quiet (sim time in real-time mode, wall time in lockstep) it says so, holds the last command for `hold_s`, then spins
-the motors down, and keeps serving frames in real time until the peer answers again.
+Waiting blocks in the kernel (a busy machine needs the CPU for the autopilot). A frame whose answer does not come
+within RESEND_S of wall time is sent again, with backoff: the autopilot answers a repeated frame with its last answer
+and changes nothing, so a lost datagram costs milliseconds, and no wall-clock timer changes the flight. Before the
+first answer frame 0 is resent unchanged, so when the autopilot joins changes nothing either.
+
+The plant is a UDP server. It pairs with the first peer that sends it a valid (CRC-checked) message of the simulator
+API, or with a configured address, takes actuators only from it, ignores and counts everyone else, and never lets a
+non-finite or out-of-range actuator value reach the physics.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -27,15 +35,21 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl.geodesy import GeoPoint
-from quadsitl.mavlink import Address, UdpLink, idle_step
+from quadsitl.mavlink import Address, UdpLink
 from quadsitl.rotations import quat_to_dcm
 from sitl.sensors import SensorSuite
 from sitl.vehicle import Plant
 from sitl.wind import WindModel
 
 PLANT_COMPID = 51  # no standard component id for a simulator; PX4 ignores the plant's ids
-HANDSHAKE_RESEND_S = 0.02
-LOCKSTEP_SPIN_S = 0.002  # poll this long for the autopilot's answer before sleeping (see UdpLink.wait)
+HANDSHAKE_RESEND_S = 0.02  # frame 0 again this often until an autopilot answers
+# A frame unanswered for longer than the answers usually take (TCP's retransmission timeout: smoothed wait + 4 × its
+# variation, within these bounds) is sent again: its datagram or the answer's was lost; then again after twice as
+# long each time, up to RESEND_MAX_S. Answers come in ~0.1 ms on a quiet machine: a lost datagram costs about that.
+RESEND_MIN_S, RESEND_START_S, RESEND_MAX_S = 0.0003, 0.004, 0.25
+SILENCE_SAY_S = 30.0  # lockstep: an autopilot silent this long (wall) is said to be silent, and waited for
+LATE_REBASE_S = 0.05  # paced: a frame this late (wall) moves the schedule instead of rushing to catch up
+ACHIEVED_WINDOW_S = 2.0  # paced: the achieved speed factor is judged over this much wall time
 MOTOR_CONTROL_RANGE = (0.0, 1.0)  # PX4 pwm_out_sim: non-reversible motors are 0..1
 
 
@@ -45,15 +59,25 @@ class HilConfig:
     port: int = 4560
     sysid: int = 1
     hil_rate_hz: float = 250.0
-    lockstep: bool = False
-    speed: float = 1.0  # real-time factor target when not in lockstep
-    peer: Address | None = None  # the autopilot to pair with; None = the first one that writes
-    link_timeout_s: float = 1.0
+    speed: float | None = 1.0  # wall-clock pace (real-time factor); None: as fast as the autopilot answers
+    free_run: bool = False  # frames on the wall clock whether answered or not; the newest command is used
+    peer: Address | None = None  # the autopilot to pair with; None = the first simulator-API peer that writes
+    link_timeout_s: float = 1.0  # free-run: sim time without an answer before the link is lost
     hold_s: float = 0.5
     duration_s: float | None = None  # stop after this much sim time
     truth_rate_hz: float = 50.0  # HIL_STATE_QUATERNION to the autopilot (it may ask for more)
     observers: list[Address] = field(default_factory=list)  # get a truth copy every frame (tests, tools)
     quiet: bool = False
+
+    @property
+    def lockstep(self) -> bool:
+        """Each frame waits for its answer (paced or not)."""
+        return not self.free_run
+
+    @property
+    def mode(self) -> str:
+        pace = "as fast as possible" if self.speed is None else f"paced ×{self.speed:g}"
+        return f"free-run ×{self.speed or 1:g}" if self.free_run else f"lockstep, {pace}"
 
 
 @dataclass
@@ -63,6 +87,9 @@ class HilStats:
     dropped_actuators: int = 0  # HIL_ACTUATOR_CONTROLS with non-finite values
     clamped_actuators: int = 0  # ... with values outside 0..1, clamped
     link_losses: int = 0
+    stale_actuators: int = 0  # answers to frames already past (repeats of a resent frame's answer)
+    resends: int = 0  # lockstep frames sent again for want of an answer
+    silences: int = 0  # lockstep waits longer than SILENCE_SAY_S
     lateness_s: array = field(default_factory=lambda: array("d"))
     wall_s: float = 0.0
     sim_s: float = 0.0
@@ -73,6 +100,7 @@ class HilStats:
     end_cpu: float = 0.0
     waiting_s: float = 0.0  # lockstep: wall time spent waiting for the autopilot's answers
     waits: array = field(default_factory=lambda: array("d"))
+    achieved_below: float | None = None  # paced: the achieved factor, if it fell below 90 % of the asked one
 
     def summary(self) -> dict:
         late = np.frombuffer(self.lateness_s, dtype=float) if len(self.lateness_s) else np.zeros(1)
@@ -101,6 +129,9 @@ class HilStats:
             "dropped_actuator_messages": self.dropped_actuators,
             "clamped_actuator_messages": self.clamped_actuators,
             "link_losses": self.link_losses,
+            "stale_actuator_messages": self.stale_actuators,
+            "resent_frames": self.resends,
+            "silences": self.silences,
         }
 
 
@@ -109,10 +140,10 @@ class HilServer:
                  tap=None):
         self.plant, self.sensors, self.wind, self.home, self.c = plant, sensors, wind, home, config
         self.link = UdpLink("hil", config.sysid, PLANT_COMPID, local=(config.host, config.port),
-                            remote=config.peer, learn_peer=config.peer is None, tap=tap)
+                            remote=config.peer, learn_peer=False, tap=tap)
         self.observers = UdpLink("truth", config.sysid, PLANT_COMPID) if config.observers else None
         self.frame_hooks: list = []  # called once per frame as hook(server, sensor frame), before the physics step
-        self.idle_hooks: list = []  # deferred work (logging): hook() does one piece, True if it did any
+        self.idle_hooks: list = []  # logging's deferred work, done while the autopilot computes (interim)
         self.sent_us: int | None = None  # the time of the last frame sent (see run)
         physics_rate = 1.0 / plant.dt
         ratio = physics_rate / config.hil_rate_hz
@@ -123,6 +154,7 @@ class HilServer:
         self.frame_us = int(round(1e6 / config.hil_rate_hz))
         self.truth_period_us = int(round(1e6 / config.truth_rate_hz)) if config.truth_rate_hz > 0 else 0
         self.stats = HilStats()
+        self._resend = ResendTimer()
         self.command = np.zeros(plant.model.airframe.rotor_count)
         self.armed = False
         self.answered_us = -1  # time_usec of the newest actuator message from the peer
@@ -230,14 +262,22 @@ class HilServer:
         """Read everything waiting; apply actuator messages from the peer. True if one answered the current frame."""
         answered = False
         for msg, addr in self.link.receive():
-            if self.link.remote is not None and addr != self.link.remote:
+            kind = msg.get_type()
+            if self.link.remote is None:
+                if not _speaks_simulator_api(msg):
+                    self.stats.ignored_peers += 1
+                    self._warn_once(f"unpaired{addr}", f"ignoring {kind} from {addr[0]}:{addr[1]}: not a message of "
+                                                       "the simulator API (expected HIL_ACTUATOR_CONTROLS or HEARTBEAT)")
+                    continue
+                self.link.remote = addr
+                self.say(f"paired with the autopilot at {addr[0]}:{addr[1]}")
+            elif addr != self.link.remote:
                 self.stats.ignored_peers += 1
                 self._warn_once(f"peer{addr}", f"ignoring MAVLink from {addr[0]}:{addr[1]} (paired with "
                                                f"{self.link.remote[0]}:{self.link.remote[1]})")
                 continue
-            kind = msg.get_type()
             if kind == "HIL_ACTUATOR_CONTROLS":
-                if self._apply_actuators(msg) and msg.time_usec >= self.time_us:
+                if self._apply_actuators(msg):
                     answered = True
             elif kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
                 self._set_interval(msg)
@@ -249,6 +289,11 @@ class HilServer:
             self.truth_period_us = 0 if interval < 0 else int(interval) if interval > 0 else int(1e6 / 50)
 
     def _apply_actuators(self, msg) -> bool:
+        """Take a command; True if it answers the current frame. An answer to a frame already past (the repeat of a
+        resent frame's answer, or one overtaken in free-run) changes nothing."""
+        if msg.time_usec < (self.time_us if self.c.lockstep else self.answered_us):
+            self.stats.stale_actuators += 1
+            return False
         n = len(self.command)
         values = msg.controls[:n]
         if not all(map(math.isfinite, values)):
@@ -274,10 +319,6 @@ class HilServer:
         return True
 
     # --- the loop ------------------------------------------------------------------------------------------------
-    def idle(self) -> bool:
-        """One piece of deferred work (logging); False when there is none."""
-        return idle_step(self.idle_hooks)
-
     def _lose_link(self, why: str) -> None:
         if not self.lost:
             self.lost = True
@@ -291,82 +332,96 @@ class HilServer:
         return self.command
 
     def _wait_for_answer(self, frame_bytes: bytes) -> None:
-        """Lockstep: block until the actuator message for this frame arrives (or the link is declared lost)."""
+        """Lockstep: block until the actuator message for this frame arrives, sending the frame again while it
+        does not (with backoff). Only the wall time it took is recorded: nothing here changes the flight."""
         waited_since = time.monotonic()
+        interval = self._resend.timeout() if self.answered_us >= 0 else HANDSHAKE_RESEND_S
+        resend_at, silent_said, resent = waited_since + interval, False, False
         try:
-            self._wait_loop(frame_bytes, waited_since)
+            while not self._take_messages():
+                now = time.monotonic()
+                if now >= resend_at:
+                    self.link.send_bytes(frame_bytes)
+                    resent = True
+                    if self.answered_us >= 0:
+                        self.stats.resends += 1
+                        interval = min(2 * interval, RESEND_MAX_S)
+                    resend_at = now + interval
+                if not silent_said and now - waited_since > SILENCE_SAY_S:
+                    silent_said = True
+                    self.stats.silences += 1
+                    whom = "no autopilot has answered yet" if self.answered_us < 0 else \
+                        f"the autopilot has not answered the frame at t={self.time_us / 1e6:.3f} s"
+                    self.say(f"{whom} for {SILENCE_SAY_S:g} s of wall time; still waiting (lockstep: simulation "
+                             "time stands still until it does)")
+                self.link.wait(resend_at - now)
+            if silent_said:
+                self.say(f"the autopilot answered after {time.monotonic() - waited_since:.1f} s; going on")
+            if not resent:  # a clean sample of how long answers take
+                self._resend.sample(time.monotonic() - waited_since)
         finally:
             waited = time.monotonic() - waited_since
             self.stats.waiting_s += waited
             self.stats.waits.append(waited)
 
-    def _wait_loop(self, frame_bytes: bytes, waited_since: float) -> None:
-        resend_at = waited_since + HANDSHAKE_RESEND_S
-        while True:
-            if self._take_messages():
-                return
-            now = time.monotonic()
-            if now - waited_since > self.c.link_timeout_s:
-                why = "no autopilot yet" if self.answered_us < 0 else "no answer to the last sensor frame"
-                self._lose_link(f"{why}, {self.c.link_timeout_s:g} s wall")
-                return
-            if self.answered_us < 0 and now >= resend_at and frame_bytes:
-                # handshake: the peer may have come up after our first frame; resend it unchanged
-                self.link.send_bytes(frame_bytes)
-                resend_at = now + HANDSHAKE_RESEND_S
-            self.link.wait(min(0.005, max(resend_at - now, 0.0)), spin=LOCKSTEP_SPIN_S, idle=self.idle)
+    def _wait_for_peer(self) -> None:
+        """Before pairing: block until someone writes (lockstep serves no frames to nobody)."""
+        self.link.wait(0.25)
+        self._take_messages()
+
+    def _check_free_run_link(self) -> None:
+        self._take_messages()
+        if not self.lost and self.link.remote is not None and self.last_answer_wall is not None:
+            if self.time_us - self.last_answer_sim_us > self.c.link_timeout_s * 1e6:
+                self._lose_link(f"nothing for {self.c.link_timeout_s:g} s of sim time")
+
+    def prepare(self) -> None:
+        """Compile (or load) the physics and sensor kernels before serving: a throwaway frame on a copy of the
+        vehicle, so that the first frame an autopilot sees is not seconds late and nothing of the flight changes."""
+        if self.frame is None:
+            self.frame = self.sensors.sample_plant(self.time_us, self.plant)
+        plant, sensors = copy.deepcopy((self.plant, self.sensors))
+        sensors.frame_stepper(plant, self.steps_per_frame)(self.wind_ned, self.time_us + self.frame_us)
 
     def run(self) -> HilStats:
         c, stats = self.c, self.stats
         end_us = None if c.duration_s is None else int(round(c.duration_s * 1e6))
         wall0 = time.monotonic()
-        pace_origin = (wall0, 0)  # (wall, sim µs) the real-time schedule counts from
+        pace = Pace(c.speed, self.say)
         if self.frame is None:
             self.frame = self.sensors.sample_plant(self.time_us, self.plant)
         try:
             while end_us is None or self.time_us < end_us:
-                if self.link.remote is None:  # nobody to serve yet
-                    self._take_messages()
-                    if self.link.remote is None:
-                        if c.lockstep:
-                            self.link.wait(0.05)
-                            pace_origin = (time.monotonic(), self.time_us)
-                            continue
+                if self.link.remote is None and c.lockstep:
+                    self._wait_for_peer()
+                    pace.restart(self.time_us)
+                    continue
                 frame_bytes = self._send_frame() if self.link.remote is not None else b""
                 # the air over the coming step depends on time and height only: work it out while the autopilot does
                 self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
-                self.sent_us = self.time_us  # this frame is out and its step's air known: idle hooks may look at it
-                if c.lockstep and not self.lost:
+                self.sent_us = self.time_us
+                for hook in self.idle_hooks:
+                    while hook():
+                        pass
+                if c.lockstep:
                     self._wait_for_answer(frame_bytes)
-                    if self.lost:
-                        pace_origin = (time.monotonic(), self.time_us)
                 else:
-                    if self._take_messages() and c.lockstep:
-                        pass  # the peer is back: lockstep resumes at the next frame
-                    if not self.lost and self.link.remote is not None and self.last_answer_wall is not None:
-                        if self.time_us - self.last_answer_sim_us > c.link_timeout_s * 1e6:
-                            self._lose_link(f"nothing for {c.link_timeout_s:g} s of sim time")
+                    self._check_free_run_link()
                 for hook in self.frame_hooks:
                     hook(self, self.frame)
                 self.plant.set_command(self._effective_command())
                 self.time_us += self.frame_us
                 self.frame = self._step_frame(self.wind_ned, self.time_us)  # the physics, and the next frame's sensors
                 stats.frames += 1
-                if not c.lockstep or self.lost:
-                    speed = c.speed if not c.lockstep else 1.0
-                    target = pace_origin[0] + (self.time_us - pace_origin[1]) * 1e-6 / speed
-                    now = time.monotonic()
-                    while target > now and self.idle():  # deferred work first, in the time the pace leaves
-                        now = time.monotonic()
-                    if target > now:
-                        time.sleep(target - now)
-                        now = time.monotonic()
-                    stats.lateness_s.append(max(0.0, now - target))
+                late = pace.wait_until(self.time_us)
+                if late is not None:
+                    stats.lateness_s.append(late)
         finally:
             stats.end_wall = time.monotonic()
             stats.end_cpu = time.process_time()
             stats.wall_s = stats.end_wall - wall0
             stats.sim_s = self.time_us * 1e-6
+            stats.achieved_below = pace.fell_below
         return stats
 
     def vehicle_summary(self) -> dict:
@@ -388,6 +443,65 @@ class HilServer:
         self.link.close()
         if self.observers:
             self.observers.close()
+
+
+def _speaks_simulator_api(msg) -> bool:
+    """What an autopilot sends the plant (CRC-checked by the parser): its HIL_ACTUATOR_CONTROLS, or the HEARTBEAT and
+    SET_MESSAGE_INTERVAL it sends before its first frame. A stranger's bytes pair with nothing."""
+    kind = msg.get_type()
+    return kind in ("HIL_ACTUATOR_CONTROLS", "HEARTBEAT") or (
+        kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
+
+
+class ResendTimer:
+    """When to send an unanswered lockstep frame again (RFC 6298's estimator, on the answers' wall-clock waits)."""
+
+    def __init__(self):
+        self.srtt, self.rttvar = RESEND_START_S / 3, RESEND_START_S / 3
+
+    def sample(self, wait_s: float) -> None:
+        self.rttvar += 0.25 * (abs(self.srtt - wait_s) - self.rttvar)
+        self.srtt += 0.125 * (wait_s - self.srtt)
+
+    def timeout(self) -> float:
+        return min(RESEND_MAX_S, max(RESEND_MIN_S, self.srtt + 4 * self.rttvar))
+
+
+class Pace:
+    """Frames to the wall clock times `speed` (None: no pacing). A frame later than LATE_REBASE_S moves the schedule
+    on instead of rushing to catch up: simulation time falls behind the wall clock, and the achieved factor, judged
+    over ACHIEVED_WINDOW_S, is said once when it first drops below 90 % of the asked one."""
+
+    def __init__(self, speed: float | None, say):
+        self.speed, self.say = speed, say
+        self.fell_below: float | None = None  # the achieved factor when it was said, if it was
+        self.restart(0)
+
+    def restart(self, t_us: int) -> None:
+        now = time.monotonic()
+        self.origin = (now, t_us)
+        self.window = (now, t_us)
+
+    def wait_until(self, t_us: int) -> float | None:
+        """Sleep until frame t_us is due; how late it was (s), None when not paced."""
+        if self.speed is None:
+            return None
+        target = self.origin[0] + (t_us - self.origin[1]) * 1e-6 / self.speed
+        now = time.monotonic()
+        if target > now:
+            time.sleep(target - now)
+            return 0.0
+        late = now - target
+        if late > LATE_REBASE_S:
+            self.origin = (now, t_us)
+        if now - self.window[0] >= ACHIEVED_WINDOW_S:
+            achieved = (t_us - self.window[1]) * 1e-6 / (now - self.window[0])
+            self.window = (now, t_us)
+            if achieved < 0.9 * self.speed and self.fell_below is None:
+                self.fell_below = achieved
+                self.say(f"running at ×{achieved:.2f} of the ×{self.speed:g} asked: the autopilot or this machine "
+                         "cannot keep up, so simulation time falls behind the wall clock (the flight is unchanged)")
+        return late
 
 
 def _i16(value: float) -> int:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from quadsitl import options
 from quadsitl.ports import HOST, InstancePorts
@@ -16,15 +17,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     options.add_vehicle_arguments(p)
     options.add_timing_arguments(p)
     options.add_world_arguments(p)
-    p.add_argument("--port", type=int, default=None, help="UDP port to serve on (default 4560 + instance)")
+    p.add_argument("--port", type=options.port_value, default=None, help="UDP port to serve on (default 4560 + instance)")
     p.add_argument("--bind", default=HOST, help="address to bind (default 127.0.0.1)")
     p.add_argument("--autopilot", metavar="HOST:PORT", default=None,
                    help="accept actuators only from this address (default: the first peer that writes)")
     p.add_argument("--duration", type=options.positive, default=None, metavar="S", help="stop after S s of sim time")
     p.add_argument("--physics-rate", type=options.positive, default=1000.0, metavar="HZ",
                    help="physics integration rate (default 1000 Hz; a multiple of the IMU rate)")
+    p.add_argument("--free-run", action="store_true",
+                   help="serve frames on the wall clock whether the autopilot answers each or not, flying the newest "
+                        "command (for an autopilot that does not run in lockstep); never the default")
     p.add_argument("--link-timeout", type=options.positive, default=None, metavar="S",
-                   help="declare the autopilot lost after S s of silence (default 1 s sim; 2 s wall in lockstep)")
+                   help="--free-run: declare the autopilot lost after S s of sim time without an answer (default 1)")
     p.add_argument("--truth-out", metavar="HOST:PORT", action="append", default=[],
                    help="also send ground truth (HIL_STATE_QUATERNION, LOCAL_POSITION_NED) here every frame")
     p.add_argument("--fault", metavar="SPEC", action="append", default=[],
@@ -83,12 +87,11 @@ def build_server(args: argparse.Namespace):
         sensors = FastSensorSuite(airframe.sensors, args.home, sensor_rng,
                                   noise=not args.no_noise and args.noise_scale > 0, where=f"{airframe.path}: sensors",
                                   noise_scale=args.noise_scale)
-        lockstep = options.is_lockstep(args)
         config = HilConfig(
             host=args.bind, port=args.port or ports.simulator, sysid=ports.sysid,
-            hil_rate_hz=sensors.imu_config.rate_Hz, lockstep=lockstep, speed=args.speed or 1.0,
+            hil_rate_hz=sensors.imu_config.rate_Hz, speed=options.pace(args), free_run=args.free_run,
             peer=parse_endpoint(args.autopilot) if args.autopilot else None,
-            link_timeout_s=args.link_timeout or (2.0 if lockstep else 1.0),
+            link_timeout_s=args.link_timeout or 1.0,
             duration_s=args.duration, observers=[parse_endpoint(a) for a in args.truth_out], quiet=args.quiet)
         wind = DrydenWind(mean_ned=tuple(args.wind), w20_m_s=args.turbulence, rng=wind_rng,
                           gusts=tuple(args.gust))
@@ -120,18 +123,24 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.process import settle_heap
-    from quadsitl.stopping import stop_on_signals
-
     from quadsitl.log.recorders import attach_plant_log
+    from quadsitl.process import preparing, settle_heap, stop_on_signals
 
-    server = build_server(args)
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(f"plant: {text}", file=sys.stderr, flush=True)
+
     stop_on_signals()
+    try:
+        with preparing(say, "compiling the physics kernels"):
+            server = build_server(args)
+            server.prepare()
+    except KeyboardInterrupt:
+        return 0
     close_log = attach_plant_log(server, args)
     c = server.c
-    mode = "lockstep" if c.lockstep else f"real time ×{c.speed:g}"
     server.say(f"airframe {server.plant.model.airframe.name}, serving the simulator API on udp {c.host}:{c.port}, "
-               f"{mode}, HIL {c.hil_rate_hz:g} Hz, physics {1 / server.plant.dt:g} Hz")
+               f"{c.mode}, HIL {c.hil_rate_hz:g} Hz, physics {1 / server.plant.dt:g} Hz")
     settle_heap()
     try:
         server.run()
@@ -142,9 +151,18 @@ def run(args: argparse.Namespace) -> int:
         summary = server.stats.summary()
         summary.update(server.vehicle_summary())
         server.close()
-        server.say("stopped: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                                           for k, v in summary.items() if not k.endswith("_monotonic_s")))
+        server.say("stopped: " + stop_line(summary, server.stats))
         if args.stats:
             with open(args.stats, "w") as f:
                 json.dump(summary, f, indent=2)
     return 0
+
+
+def stop_line(summary: dict, stats) -> str:
+    """The figures a user reads at the end; the timing ones only for a run that was answered (others mean nothing)."""
+    timing = ("realtime_factor", "paired_wall_s", "paired_sim_s", "cpu_s", "waiting_for_autopilot_s")
+    shown = {k: v for k, v in summary.items() if not k.endswith("_monotonic_s")
+             and not k.startswith(("answer_wait_", "lateness_")) and (stats.paired_wall is not None or k not in timing)}
+    if stats.achieved_below is not None:
+        shown["fell_behind_at_factor"] = stats.achieved_below
+    return ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items())

@@ -64,15 +64,16 @@ def test_lockstep_is_deterministic_bit_for_bit():
     assert not np.array_equal(a[:m, 1:], c[:m, 1:])  # a different seed is a different flight
 
 
-def test_real_time_mode_reports_its_realtime_factor(tmp_path):
+def test_paced_lockstep_keeps_to_the_wall_clock_and_reports_its_factor(tmp_path):
     stats = tmp_path / "stats.json"
-    with Simulation(lockstep=False, speed=1.0, seed=1, duration=4.0, plant_args=["--stats", str(stats)]) as sim:
+    with Simulation(lockstep=False, speed=2.0, seed=1, duration=4.0, plant_args=["--stats", str(stats)]) as sim:
         sim.wait_until(lambda: sim.processes_exited() is not None, 8.0, "the plant to end after --duration")
     figures = json.loads(stats.read_text())
-    assert figures["sim_s"] == pytest.approx(4.0, abs=0.01)
-    # paced to the wall clock: never ahead of it (how close it keeps up is `quadsitl bench stack`'s figure)
-    assert figures["wall_s"] >= 4.0 * 0.99
-    assert figures["realtime_factor"] > 0 and figures["lateness_p99_ms"] >= 0
+    assert figures["frames"] == 1000 and figures["sim_s"] == pytest.approx(4.0, abs=1e-9)
+    # every frame answered (lockstep), paced to the wall clock ×2: never ahead of it
+    assert figures["link_losses"] == 0 and figures["dropped_actuator_messages"] == 0
+    assert 0.0 < figures["realtime_factor"] <= 2.0 * 1.02
+    assert figures["paired_wall_s"] >= figures["paired_sim_s"] / 2.0 * 0.98
 
 
 @pytest.mark.parametrize("airframe", ["hossain2010", "idrissi2020"])
@@ -102,13 +103,13 @@ def test_the_plant_sends_truth_only_to_an_autopilot_that_estimates_with_it(estim
         assert frames > 500 and truth <= 2
 
 
-def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
+def test_up_names_the_dead_process_and_stops_the_rest(tmp_path):
     up = subprocess.Popen([sys.executable, "-m", "tools", "up", "--instance", "9", "--no-log", "--speed", "2",
                            "--script", "arm; takeoff 6; hold 100"],
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         # find the autopilot child, wait for it to be flying, then kill it hard
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 90
         lines = []
         while time.monotonic() < deadline:
             line = up.stdout.readline()
@@ -117,10 +118,11 @@ def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
                 break
         else:
             pytest.fail("never took off:\n" + "".join(lines))
-        children = subprocess.run(["pgrep", "-P", str(up.pid), "-f", " -m autopilot "], capture_output=True,
-                                  text=True).stdout.split()
-        assert children, "no autopilot child found"
-        os.kill(int(children[0]), signal.SIGKILL)
+        children = subprocess.run(["pgrep", "-P", str(up.pid)], capture_output=True, text=True).stdout.split()
+        autopilot = subprocess.run(["pgrep", "-P", str(up.pid), "-f", " -m autopilot "], capture_output=True,
+                                   text=True).stdout.split()
+        assert autopilot and len(children) == 2, (children, autopilot)
+        os.kill(int(autopilot[0]), signal.SIGKILL)
         out, _ = up.communicate(timeout=30)
         lines.append(out)
     finally:
@@ -128,17 +130,29 @@ def test_link_loss_plant_spins_down_and_up_names_the_dead_process(tmp_path):
             up.kill()
     text = "".join(lines)
     assert up.returncode == 1
-    assert "the autopilot died (killed by SIGKILL)" in text
+    assert "vehicle instance 9: the autopilot died (killed by SIGKILL); stopping the rest" in text
+    assert "plant: stopped: frames" in text  # the plant was stopped, not left waiting
+    for pid in children:
+        assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower()
 
 
-def test_bad_arguments_one_line_exit_2():
+def test_bad_arguments_one_line_exit_2_nothing_started(tmp_path):
+    blocked = tmp_path / "file"
+    blocked.write_text("not a directory")
     for args, fragment in ((["--airframe", "nope"], "unknown airframe 'nope'"),
                            (["--home", "91,0,0"], "latitude 91"),
-                           (["--speed", "-3"], "expected a positive number")):
+                           (["--speed", "-3"], "expected a positive number"),
+                           (["--gcs-port", "70000"], "expected a port number 1..65535, got 70000"),
+                           (["--param", "NOPE=1"], "unknown parameter 'NOPE'"),
+                           (["--param", "MIS_TAKEOFF_ALT=1e9"], "MIS_TAKEOFF_ALT: 1e+09 outside"),
+                           (["--script", "fly to mars"], "unknown step 'fly'"),
+                           (["--log-dir", str(blocked / "logs")], "not a directory we can write logs to"),
+                           (["--instance", "95", "--instances", "8"], "instances go up to 99")):
         proc = subprocess.run([sys.executable, "-m", "tools", "up", *args], capture_output=True, text=True,
                               timeout=60)
         assert proc.returncode == 2, (args, proc.stderr)
-        assert fragment in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert fragment in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, (args, proc.stderr)
+        assert proc.stdout == "", (args, proc.stdout)  # no banner: nothing started
 
 
 def test_port_in_use_is_refused():

@@ -54,16 +54,6 @@ def free_udp_port(host: str = HOST) -> int:
     raise OSError(f"no free UDP port on {host} in {FREE_PORT_RANGE.start}..{FREE_PORT_RANGE.stop - 1}")
 
 
-def local_port_or_any(port: int, host: str = HOST) -> int:
-    """The conventional local port if it is free, else 0 (any): the peer replies to whichever we send from."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return 0
-    return port
-
-
 def check_udp_port_free(port: int, what: str, host: str = HOST) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:
@@ -189,15 +179,19 @@ class VehicleProcesses:
                 return name, code
         return None
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 15.0) -> None:
+        """SIGTERM to each (a process that is stopping already ignores it), then wait: a process finishes its log
+        before it exits. One that has not within `timeout` is killed, and said to be."""
         for _, proc in self.processes:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout
-        for _, proc in self.processes:
+        for name, proc in self.processes:
             try:
                 proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                print(f"quadsitl: vehicle instance {self.spec.instance}: the {name} did not stop within {timeout:g} s;"
+                      " killing it", file=sys.stderr, flush=True)
                 proc.kill()
                 proc.wait()
 

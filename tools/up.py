@@ -1,7 +1,10 @@
 """`quadsitl up`: start the plant and the autopilot (for one or several vehicles), print the ports, stop them cleanly.
 
-Ctrl-C or SIGTERM stops every process. If one dies, the others are stopped and `up` exits non-zero naming which died
-and how. With --duration the run ends after that much simulated time (exit 0).
+Every argument is checked before anything starts (one line, exit 2). Ctrl-C (the terminal's SIGINT to the whole
+process group), SIGINT or SIGTERM to `up` alone, and a second Ctrl-C while stopping all end the same way: every process
+stops, both logs of every vehicle are finished, exit 0. If a process dies, the others are stopped and `up` exits 1,
+naming which died and how. With --duration the run ends after that much simulated time, with --script when the script
+has finished and the vehicle is disarmed (exit 0 both).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="autopilot estimate from the sensors (default) or the simulator's ground truth")
     p.add_argument("--script", metavar="STEPS", help="flight script for the autopilot, e.g. 'arm; takeoff 10; land'")
     p.add_argument("--param", metavar="NAME=VALUE", action="append", default=[], help="autopilot parameter at start")
-    p.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
+    p.add_argument("--gcs-port", type=options.port_value, default=None, metavar="PORT",
                    help="where every vehicle sends GCS telemetry (default 14550, QGroundControl's)")
     p.add_argument("--mavlink", metavar="URL", action="append", default=[],
                    help="extra autopilot link (udpout:HOST:PORT, udpin:HOST:PORT)")
@@ -37,15 +40,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _specs(args: argparse.Namespace):
     from autopilot.main import parse_param_overrides
+    from autopilot.script import parse as parse_script
     from quadsitl.errors import UserError
     from tools.launch import VehicleSpec, check_udp_port_free
     from quadsitl.mavlink import LinkUrl
     from sitl.airframe import load_airframe
 
+    # everything a child would refuse, refused here with one line, before anything starts
     if not 1 <= args.instances <= 20:
         raise UserError(f"--instances {args.instances}: expected 1..20")
-    load_airframe(args.airframe)  # fail here, with one line, rather than in a child
+    if args.instance + args.instances > 100:
+        raise UserError(f"--instance {args.instance} --instances {args.instances}: instances go up to 99")
+    load_airframe(args.airframe)
     params = parse_param_overrides(args.param)
+    if args.script:
+        parse_script(args.script)
     for url in args.mavlink:
         LinkUrl.parse(url)
     specs = []
@@ -55,28 +64,29 @@ def _specs(args: argparse.Namespace):
                            turbulence=args.turbulence, noise=not args.no_noise, duration=args.duration,
                            estimator=args.estimator, script=args.script, params=params,
                            extra_links=list(args.mavlink), log_dir=args.log_dir, no_log=args.no_log,
-                           log_rate=args.log_rate, gcs_port=args.gcs_port)
-        check_udp_port_free(spec.sim_port, f"vehicle {i + 1} simulator")
+                           log_rate=args.log_rate, gcs_port=args.gcs_port,
+                           autopilot_args=["--exit-when-done"] if args.script else [])
+        check_udp_port_free(spec.sim_port, f"vehicle instance {i} simulator")
         specs.append(spec)
     return specs
 
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.stopping import stop_on_signals
-
+    from quadsitl.process import ignore_signals, stop_on_signals
     from tools.launch import VehicleProcesses, describe_exit
     from quadsitl.log.recorders import RERUN_ENV
     from quadsitl.ports import HOST
 
     specs = _specs(args)
-    mode = "lockstep" if specs[0].lockstep else f"real time ×{specs[0].speed:g}"
+    mode = ("lockstep, as fast as possible" if specs[0].lockstep else f"lockstep, paced ×{specs[0].speed:g}")
     print(f"quadsitl up: {len(specs)} vehicle(s), airframe {args.airframe}, {mode}", flush=True)
     for spec in specs:
         ports = spec.ports
-        print(f"  vehicle sysid {ports.sysid}: simulator udp {HOST}:{spec.sim_port}; GCS telemetry to udp "
-              f"{HOST}:{spec.gcs_port or 14550} (QGroundControl, MAVProxy); API to udp {HOST}:{spec.api_port or ports.api}"
-              f" (MAVSDK: udpin://0.0.0.0:{spec.api_port or ports.api})", flush=True)
+        print(f"  vehicle instance {spec.instance} (sysid {ports.sysid}): simulator udp {HOST}:{spec.sim_port}; GCS "
+              f"telemetry to udp {HOST}:{spec.gcs_port or 14550} (QGroundControl, MAVProxy); API to udp "
+              f"{HOST}:{spec.api_port or ports.api} (MAVSDK: udpin://0.0.0.0:{spec.api_port or ports.api})",
+              flush=True)
     stop_on_signals()
     vehicles = [VehicleProcesses(spec) for spec in specs]
     view = _run_view(args)
@@ -85,27 +95,29 @@ def run(args: argparse.Namespace) -> int:
             if view:
                 os.environ[RERUN_ENV] = view.options_for(v.spec.instance).to_env()
             v.start()
-        while True:
-            for v in vehicles:
+        running = list(vehicles)
+        while running:
+            for v in list(running):
                 exited = v.poll()
                 if exited is None:
                     continue
                 name, code = exited
-                if name == "plant" and code == 0 and v.spec.duration:
-                    v.stop()
-                    vehicles.remove(v)
-                    if not vehicles:
-                        print("quadsitl up: duration reached, stopped", flush=True)
-                        return 0
-                    break
-                print(f"quadsitl up: vehicle sysid {v.spec.ports.sysid}: the {name} died ({describe_exit(code)}); "
-                      "stopping the rest", file=sys.stderr, flush=True)
-                return 1
+                finished = code == 0 and (name == "plant" and v.spec.duration or name == "autopilot" and v.spec.script)
+                if not finished:
+                    print(f"quadsitl up: vehicle instance {v.spec.instance}: the {name} died ({describe_exit(code)}); "
+                          "stopping the rest", file=sys.stderr, flush=True)
+                    return 1
+                v.stop()
+                running.remove(v)
+                why = "duration reached" if name == "plant" else "script finished"
+                print(f"quadsitl up: vehicle instance {v.spec.instance}: {why}, stopped", flush=True)
             time.sleep(0.1)
+        return 0
     except KeyboardInterrupt:
         print("quadsitl up: stopping", flush=True)
         return 0
     finally:
+        ignore_signals()
         for v in vehicles:
             v.stop()
         if view:

@@ -209,6 +209,18 @@ class GroundInterface:
         self.missions.update(t_us)
         self.offboard.update(t_us)
 
+    def sockets(self) -> list:
+        """The links' sockets, for the autopilot's one wait on everything."""
+        return [gl.udp.sock for gl in self.links]
+
+    def keep_alive(self) -> None:
+        """HEARTBEAT at 1 Hz of wall time while no frames come: a ground station sees a living vehicle (its system
+        status says the simulator is gone) and its timeouts, which run on the wall clock, stay quiet."""
+        now_wall = time.monotonic()
+        if now_wall - self._heartbeat_wall >= 1.0:
+            self._heartbeat_wall = now_wall
+            self.send(telemetry.heartbeat(self.ap))
+
     def send_next(self) -> bool:
         """Send one of the telemetry messages update() found due; False if none is left. The autopilot calls this in
         the time it waits for the next sensor frame, so that frame waits for one message at most, not for all."""

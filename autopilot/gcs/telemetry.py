@@ -49,7 +49,7 @@ def heartbeat(ap):
         base |= S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | S.MAV_MODE_FLAG_STABILIZE_ENABLED
     else:
         base |= S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    status = S.MAV_STATE_CRITICAL if c.failsafe else (S.MAV_STATE_ACTIVE if c.armed else S.MAV_STATE_STANDBY)
+    status = S.MAV_STATE_CRITICAL if c.failsafe or ap.link_lost else (S.MAV_STATE_ACTIVE if c.armed else S.MAV_STATE_STANDBY)
     return S.MAVLink_heartbeat_message(S.MAV_TYPE_QUADROTOR, S.MAV_AUTOPILOT_PX4, base, c.mode.custom_mode, status, 3)
 
 
