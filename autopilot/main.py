@@ -445,7 +445,9 @@ def run(args: argparse.Namespace) -> int:
     herald = Herald(links, InstancePorts(args.instance).sysid).start()  # the vehicle shows while it prepares
     try:
         with preparing(say, "preparing the flight software: compiling the estimator and control kernels"):
-            autopilot = build_autopilot(args, links, before_ground=herald.stop)
+            autopilot = build_autopilot(args, links, before_ground=lambda: herald.stop(links))
+            if autopilot.gcs is not None:
+                herald.hand_over(gl.udp for gl in autopilot.gcs.links)
     except KeyboardInterrupt:
         return 0
     finally:

@@ -67,8 +67,13 @@ class LinkUrl:
         return f"{self.kind}:{self.address[0]}:{self.address[1]}"
 
 
-def bind_udp(address: Address, what: str) -> socket.socket:
-    """A non-blocking UDP socket bound to address; 'port in use' and friends become one clear line."""
+def bind_udp(address: Address | socket.socket, what: str) -> socket.socket:
+    """A non-blocking UDP socket bound to address (or one bound already, taken over with what waits in it); 'port in
+    use' and friends become one clear line."""
+    if isinstance(address, socket.socket):
+        address.setblocking(False)
+        address.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        return address
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind(address)
@@ -85,7 +90,7 @@ def bind_udp(address: Address, what: str) -> socket.socket:
 class UdpLink:
     """One MAVLink endpoint over UDP."""
 
-    def __init__(self, name: str, sysid: int, compid: int, *, local: Address = ("127.0.0.1", 0),
+    def __init__(self, name: str, sysid: int, compid: int, *, local: Address | socket.socket = ("127.0.0.1", 0),
                  remote: Address | None = None, learn_peer: bool = True, tap: Tap | None = None):
         self.name = name
         self.sock = bind_udp(local, name)

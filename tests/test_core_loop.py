@@ -2,14 +2,12 @@
 
 import json
 import os
-import random
 import re
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -18,6 +16,7 @@ from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink
 
 from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
+from tools.lossy_link import LossyLink
 
 pytestmark = pytest.mark.stack
 M = mavlink
@@ -222,48 +221,10 @@ def test_the_autopilot_refuses_bad_frames_and_keeps_its_heartbeat(tmp_path):
         assert fragment in out, (fragment, out)
 
 
-class LossyProxy:
-    """Forwards datagrams between the autopilot and the plant, dropping a share of them (both ways)."""
-
-    def __init__(self, plant_port: int, loss: float, seed: int = 1):
-        self.sock = _udp()
-        self.port = self.sock.getsockname()[1]
-        self.plant = ("127.0.0.1", plant_port)
-        self.loss, self.rng = loss, random.Random(seed)
-        self.autopilot = None
-        self.dropped = self.forwarded = 0
-        self._stop = False
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        self.sock.settimeout(0.2)
-        while not self._stop:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (socket.timeout, ConnectionRefusedError):
-                continue
-            if addr != self.plant:
-                self.autopilot = addr
-            target = self.autopilot if addr == self.plant else self.plant
-            if target is None:
-                continue
-            if self.rng.random() < self.loss:
-                self.dropped += 1
-                continue
-            self.forwarded += 1
-            self.sock.sendto(data, target)
-
-    def close(self):
-        self._stop = True
-        self.thread.join()
-        self.sock.close()
-
-
 def test_lockstep_survives_datagram_loss(tmp_path):
     """10 % of the datagrams between the processes lost, both ways: frames are resent, the flight goes on."""
     port = free_udp_port()
-    proxy = LossyProxy(port, 0.10)
+    proxy = LossyLink(port, 0.10)
     stats = tmp_path / "stats.json"
     spec = VehicleSpec(instance=25, lockstep=True, seed=1, simulator_port=port, gcs_port=free_udp_port(),
                        api_port=free_udp_port(), no_log=True, stats_file=str(stats), script="arm; takeoff 3; land",

@@ -211,8 +211,14 @@ def test_an_autopilot_started_alone_logs_its_simulator_link_too(tmp_path):
     (path,) = tmp_path.glob("*_autopilot.mcap")
     _, topics = read(path)
     for topic in ("/mavlink/hil/in/HIL_SENSOR", "/mavlink/hil/out/HIL_ACTUATOR_CONTROLS"):
-        assert abs(len(topics[topic]) - 3 * FRAME_HZ) <= 3, topic
-        assert _rate(topics[topic]) == pytest.approx(FRAME_HZ, rel=2e-3), topic
+        # every frame and answer as it went over the link: a frame the plant resent (its answer was late), and the
+        # answer repeated for it, are there twice, byte for byte the same but for the sequence number
+        records, once = topics[topic], {}
+        for t, m in records:
+            once.setdefault(m.time_usec, (t, m))
+        assert all(m.raw_frame[10:] == once[m.time_usec][1].raw_frame[10:] for _, m in records), topic
+        assert abs(len(once) - 3 * FRAME_HZ) <= 3, topic
+        assert _rate(sorted(once.values(), key=lambda r: r[0])) == pytest.approx(FRAME_HZ, rel=2e-3), topic
 
 
 def test_metadata_record(flight):

@@ -5,6 +5,10 @@ lockstep for 60 s of sim time, without and with logging (eight pairs), then for 
 10 s). Figures come from the processes' own statistics (`--stats`), counted from the first answered frame, so
 start-up does not count.
 
+Then, each on its own: lockstep with two CPU hogs at normal priority beside it (a laptop with QGroundControl, a browser
+and an IDE), paced ×1 with the same hogs (the factor it achieves, link losses, each process's CPU share of a core),
+and lockstep through a relay that loses 10 % of the datagrams against the same relay losing none.
+
 The two stacks of a pair run at the same time, taking turns of SLICE_S of wall time: the one whose turn it is not is
 stopped (SIGSTOP), so the two never compete for the CPU, and each one's throughput is its sim time over its own
 turns. A shared machine's speed drifts by ±20 % over seconds to minutes; runs one after the other each saw another
@@ -20,8 +24,11 @@ import json
 import os
 import signal
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from contextlib import contextmanager
 
 SLICE_S = 0.25  # wall seconds a stack of a pair runs before the other's turn
 
@@ -41,14 +48,46 @@ def _stats_files(workdir: str, tag: str) -> dict[str, str]:
     return {process: os.path.join(workdir, f"{tag}-{process}.json") for process in ("plant", "autopilot")}
 
 
-def _spec(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag: str):
+def _spec(duration: float, lockstep: bool, log_dir: str | None, workdir: str, tag: str, plant_port: int | None = None,
+          relay_port: int | None = None):
+    """One bench vehicle; relay_port: the autopilot talks to the plant (on plant_port) through it."""
     from tools.launch import VehicleSpec, free_udp_port
 
     files = _stats_files(workdir, tag)
+    relay = ["--plant", f"127.0.0.1:{relay_port}"] if relay_port else []
     return VehicleSpec(instance=30, lockstep=lockstep, speed=1.0, seed=1, duration=duration, script=SCRIPT,
-                       simulator_port=free_udp_port(), gcs_port=free_udp_port(), api_port=free_udp_port(),
-                       log_dir=log_dir, no_log=log_dir is None, quiet=True, stats_file=files["plant"],
-                       autopilot_args=["--stats", files["autopilot"], "--no-param-file"])
+                       simulator_port=plant_port or free_udp_port(), gcs_port=free_udp_port(),
+                       api_port=free_udp_port(), log_dir=log_dir, no_log=log_dir is None, quiet=True,
+                       stats_file=files["plant"], autopilot_args=["--stats", files["autopilot"], "--no-param-file",
+                                                                  *relay])
+
+
+def _progress(text: str) -> None:
+    """What the benchmark is doing, on a terminal (it takes minutes); nothing in a pipe."""
+    if sys.stderr.isatty():
+        print(f"bench stack: {text}", file=sys.stderr, flush=True)
+
+
+@contextmanager
+def _cpu_hogs(count: int = 2):
+    """Processes that want a whole core each, at normal priority, for as long as the block runs."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+def _lossy(seconds: float, loss: float, work: str, tag: str) -> dict:
+    from tools.launch import free_udp_port
+    from tools.lossy_link import LossyLink
+
+    plant_port = free_udp_port()
+    with LossyLink(plant_port, loss) as relay:
+        result = _run(_spec(seconds, True, None, work, tag, plant_port, relay.port), work, tag)
+    return result
 
 
 def _stats(workdir: str, tag: str) -> dict:
@@ -125,13 +164,24 @@ def run(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory(prefix="quadsitl-bench-") as work:
         bare_runs, logged_runs = [], []
         for k in range(args.repeats):
+            _progress(f"lockstep pair {k + 1}/{args.repeats} without and with logging ({seconds:g} s of sim each)")
             bare, logged = _run_in_turns(
                 [_spec(seconds, True, None, work, f"lockstep-{k}"),
                  _spec(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}")],
                 work, [f"lockstep-{k}", f"lockstep-logged-{k}"])
             bare_runs.append(bare)
             logged_runs.append(logged)
+        _progress(f"paced ×1, {realtime_seconds:g} s")
         paced = _run(_spec(realtime_seconds, False, None, work, "realtime"), work, "realtime")
+        with _cpu_hogs():
+            _progress(f"lockstep beside two CPU hogs, {seconds:g} s of sim")
+            loaded = _run(_spec(seconds, True, None, work, "lockstep-loaded"), work, "lockstep-loaded")
+            _progress(f"paced ×1 beside two CPU hogs, {realtime_seconds:g} s")
+            paced_loaded = _run(_spec(realtime_seconds, False, None, work, "realtime-loaded"), work,
+                                "realtime-loaded")
+        _progress(f"lockstep through a relay losing 0 % and 10 % of the datagrams, {seconds / 2:g} s of sim each")
+        relayed = _lossy(seconds / 2, 0.0, work, "relay-0")
+        lossy = _lossy(seconds / 2, 0.10, work, "relay-10")
 
     def rtf(r) -> float:
         return r["turn_realtime_factor"]
@@ -141,7 +191,13 @@ def run(args: argparse.Namespace) -> dict:
 
     bare, logged = max(bare_runs, key=rtf), max(logged_runs, key=rtf)
     pair_costs = [1.0 - rtf(g) / rtf(b) for b, g in zip(bare_runs, logged_runs) if rtf(b) > 0]
-    p = paced["plant"]
+    def wall_rtf(r) -> float:
+        return r["plant"]["realtime_factor"]
+
+    def cpu_share(r, process: str) -> float:
+        return r[process]["cpu_s"] / max(r["plant"]["paired_wall_s"], 1e-9)
+
+    p, pl = paced["plant"], paced_loaded["plant"]
     return {
         "sim_seconds_lockstep": seconds,
         "lockstep_runs_each": args.repeats,
@@ -160,4 +216,14 @@ def run(args: argparse.Namespace) -> dict:
         "lateness_p99_ms": p["lateness_p99_ms"],
         "lateness_max_ms": p["lateness_max_ms"],
         "cpu_fraction_1x": (p["cpu_s"] + paced["autopilot"]["cpu_s"]) / max(p["paired_wall_s"], 1e-9),
+        "cpu_fraction_1x_plant": cpu_share(paced, "plant"),
+        "cpu_fraction_1x_autopilot": cpu_share(paced, "autopilot"),
+        "realtime_factor_lockstep_two_hogs": wall_rtf(loaded),
+        "realtime_factor_1x_two_hogs": pl["realtime_factor"],
+        "link_losses_1x_two_hogs": pl["link_losses"],
+        "resent_frames_1x_two_hogs": pl["resent_frames"],
+        "realtime_factor_lockstep_relay_0pct": wall_rtf(relayed),
+        "realtime_factor_lockstep_relay_10pct_loss": wall_rtf(lossy),
+        "relay_10pct_loss_speed_ratio": wall_rtf(lossy) / wall_rtf(relayed) if wall_rtf(relayed) > 0 else 0.0,
+        "resent_frames_relay_10pct_loss": lossy["plant"]["resent_frames"],
     }
