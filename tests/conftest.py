@@ -1,6 +1,12 @@
 """Shared fixtures, and the test tiers: a test that starts the real plant and autopilot processes is marked `stack`
 (those taking the `sim` or `sim_factory` fixtures are marked here), so `pytest -m "not stack"` is the fast inner loop;
-an unmarked test that starts the processes anyway fails, naming the marker it needs."""
+an unmarked test that starts the processes anyway fails, naming the marker it needs.
+
+`--hogs N` runs the session beside N processes that each want a whole core, at normal priority (a laptop busy with
+QGroundControl, a browser and an IDE): `python -m pytest -m stack --hogs 2` is the stack tier on a loaded machine."""
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -9,6 +15,21 @@ from sitl.airframe import load_airframe
 
 pytest_plugins = ["tools.pytest_plugin"]  # the `sim` fixture (docs/mission-tests.md)
 STACK_FIXTURES = {"sim", "sim_factory"}
+
+
+def pytest_addoption(parser):
+    parser.addoption("--hogs", type=int, default=0, metavar="N",
+                     help="run the tests beside N CPU hogs (busy loops at normal priority)")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cpu_hogs(request):
+    count = request.config.getoption("--hogs")
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    yield
+    for hog in hogs:
+        hog.kill()
+        hog.wait()
 
 
 def pytest_collection_modifyitems(config, items):

@@ -17,6 +17,7 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 from quadsitl.errors import UserError
+from quadsitl.progress import Progress
 
 DEFAULT_TLOG_LINK = "gcs"
 
@@ -165,10 +166,13 @@ def export_csv(logs, directory: Path) -> dict[str, int]:
     except OSError as exc:
         raise UserError(f"--csv {directory}: cannot create it ({exc.strerror})") from None
     rows: dict[str, list[dict]] = defaultdict(list)
-    for rec in logs.records():
+    progress = Progress("quadsitl log export --csv")
+    for n, rec in enumerate(logs.records()):
+        progress.at(rec.t_us, n)
         row = {"log_time_us": rec.t_us}
         row.update(flatten(rec.decode()))
         rows[rec.topic].append(row)
+    progress.done()
     for topic, items in rows.items():
         columns = list(dict.fromkeys(k for row in items for k in row))
         with open(directory / (topic.strip("/").replace("/", ".") + ".csv"), "w", newline="") as f:
@@ -191,8 +195,11 @@ def export_tlog(logs, path: Path, links: list[str]) -> Counter:
         f = open(path, "wb")
     except OSError as exc:
         raise UserError(f"--tlog {path}: cannot create it ({exc.strerror})") from None
+    progress = Progress("quadsitl log export --tlog", "messages")
+    written = 0
     with f:
         for rec in logs.records():
+            progress.at(rec.t_us, written)
             parts = rec.topic.split("/")
             if len(parts) != 5 or parts[1] != "mavlink":
                 continue
@@ -200,6 +207,8 @@ def export_tlog(logs, path: Path, links: list[str]) -> Counter:
             if parts[2] in links:
                 f.write(struct.pack(">Q", epoch_us + rec.t_us) + rec.decode().raw_frame)
                 counts[parts[4]] += 1
+                written += 1
+    progress.done()
     missing = [link for link in links if link not in present]
     if missing:
         path.unlink(missing_ok=True)

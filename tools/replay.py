@@ -73,6 +73,7 @@ class _Pacer:
 
 def run(args: argparse.Namespace) -> int:
     from quadsitl.log import live
+    from quadsitl.progress import Progress
     from quadsitl.log.reader import FlightLogs
 
     logs = FlightLogs(args.logs)
@@ -102,8 +103,10 @@ def run(args: argparse.Namespace) -> int:
                                flush_period_us=1_000_000 if speed is None else 100_000)
     pacer = _Pacer(speed)
     sent = shown = 0
+    progress = Progress("quadsitl replay", "messages")
     try:
         for rec in logs.records(start_us=start_us, end_us=end_us):
+            progress.at(rec.t_us, sent + shown)
             if sock is not None and rec.topic.startswith(prefix):
                 pacer.wait(rec.t_us)
                 sock.sendto(rec.decode().raw_frame, target)
@@ -115,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        progress.done()
         if view is not None:
             view.close(keep_viewer=True)
         if sock is not None:
