@@ -16,7 +16,8 @@ from pymavlink.dialects.v20 import common as M
 from autopilot.gcs.signing import key_from_text
 from quadsitl.mavlink import codec
 from tools.launch import free_udp_port
-from tools.simulation import GCS_COMPID, GCS_SYSID, Simulation
+from tools.simulation import Simulation
+from tools.simulation.ground import GCS_COMPID, GCS_SYSID
 
 pytestmark = pytest.mark.stack
 PASSPHRASE = "correct horse battery staple"
