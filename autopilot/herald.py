@@ -19,9 +19,10 @@ PERIOD_S = 1.0
 
 
 class Herald:
-    def __init__(self, links: list, sysid: int):
+    def __init__(self, links: list, sysid: int, flavour: str = "px4"):
         """links: (name, url, local address) as the ground interface takes them; udpin links have no one to tell."""
         self.sysid = sysid
+        self.autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA if flavour == "ardupilot" else mavlink.MAV_AUTOPILOT_PX4
         self.targets = {}  # link index → (socket, remote address, codec): one numbering per link
         for index, (_name, url, local) in enumerate(links):
             if url is None or url.kind != "udpout":
@@ -43,7 +44,7 @@ class Herald:
         return self
 
     def _run(self) -> None:
-        heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+        heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, self.autopilot, 0, 0,
                                                       mavlink.MAV_STATE_BOOT, 3)
         text = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO,
                                                   b"Preparing the flight software (compiling, once)")

@@ -55,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default ~/.local/state/quadsitl/params-instanceI.json, or $QUADSITL_STATE_DIR)")
     p.add_argument("--no-param-file", action="store_true", help="start from defaults and save nothing")
     options.add_signing_argument(p)
+    options.add_flavour_argument(p)
+    p.add_argument("--tcp-port", type=options.port_value, default=None, metavar="PORT",
+                   help="with --flavour ardupilot: the MAVLink TCP server's port (default 5760 + 10 × instance)")
     options.add_log_arguments(p, rate=options.AUTOPILOT_LOG_RATE_HZ)
     p.add_argument("--no-log-hil", action="store_true",
                    help="leave the simulator link out of this log: our plant's log has it, both ways (quadsitl up "
@@ -404,7 +407,13 @@ def build_autopilot(args: argparse.Namespace, links: list | None = None, before_
         from autopilot.gcs.signing import Signing
 
         signing = Signing.for_instance(args.signing_key, None if args.no_param_file else param_file, args.instance)
-        autopilot.gcs = GroundInterface(autopilot, links if links is not None else ground_links(args), signing)
+        flavour = None
+        if args.flavour == "ardupilot":
+            from autopilot.gcs.ardupilot import ArduPilotFlavour
+
+            flavour = ArduPilotFlavour(None if args.no_param_file else param_file)
+        autopilot.gcs = GroundInterface(autopilot, links if links is not None else ground_links(args), signing,
+                                        flavour)
         if args.gcs_loss:
             autopilot.gcs.blackout = _window(args.gcs_loss)
     return autopilot
@@ -416,7 +425,12 @@ def ground_links(args: argparse.Namespace) -> list:
     from quadsitl.ports import local_port_or_any
 
     ports = InstancePorts(args.instance)
-    links = [("gcs", LinkUrl("udpout", (HOST, args.gcs_port or GCS_PORT)),
+    links = []
+    if getattr(args, "flavour", "px4") == "ardupilot":  # ArduPilot SITL's SERIAL0: a TCP server, first (SR0_*)
+        from autopilot.gcs.ardupilot import default_tcp_port
+
+        links.append(("tcp", LinkUrl("tcpin", (HOST, args.tcp_port or default_tcp_port(args.instance))), None))
+    links += [("gcs", LinkUrl("udpout", (HOST, args.gcs_port or GCS_PORT)),
               (HOST, local_port_or_any(GCS_LOCAL_PORT + args.instance))),
              ("api", LinkUrl("udpout", (HOST, args.api_port or ports.api)),
               (HOST, local_port_or_any(API_LOCAL_PORT + args.instance)))]
@@ -447,7 +461,7 @@ def run(args: argparse.Namespace) -> int:
 
     stop_on_signals()
     links = [] if args.no_gcs else ground_links(args)
-    herald = Herald(links, InstancePorts(args.instance).sysid).start()  # the vehicle shows while it prepares
+    herald = Herald(links, InstancePorts(args.instance).sysid, args.flavour).start()  # the vehicle shows while it prepares
     try:
         with preparing(say, "preparing the flight software: compiling the estimator and control kernels"):
             autopilot = build_autopilot(args, links, before_ground=lambda: herald.stop(links))

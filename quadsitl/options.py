@@ -120,6 +120,16 @@ def add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
                    help="vehicle instance: ports +I, system id I+1 (default 0)")
 
 
+FLAVOURS = ("px4", "ardupilot")
+
+
+def add_flavour_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--flavour", choices=FLAVOURS, default="px4",
+                   help="what the vehicle is on the wire: px4 (default; QGroundControl, MAVSDK) or ardupilot "
+                        "(ArduCopter 4.x: DroneKit, MAVProxy, Mission Planner; TCP 5760 + 10·instance, home CMAC "
+                        "unless --home)")
+
+
 def add_timing_arguments(p: argparse.ArgumentParser) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--speed", type=speed_value, default=1.0, metavar="X",

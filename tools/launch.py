@@ -93,6 +93,17 @@ class VehicleSpec:
     quiet: bool = False
     stats_file: str | None = None
     signing_key: str | None = None  # --signing-key of the autopilot: PASSPHRASE, 64 hex digits or @FILE
+    flavour: str = "px4"  # what the vehicle is on the wire: px4 or ardupilot (autopilot/gcs/ardupilot.py)
+    tcp_port: int | None = None  # ardupilot: the MAVLink TCP server (default 5760 + 10 × instance)
+
+    @property
+    def plant_home(self) -> str | None:
+        """--home of the plant: the one given, else ArduPilot SITL's (CMAC) for the ardupilot flavour."""
+        if self.home or self.flavour != "ardupilot":
+            return self.home
+        from autopilot.gcs.ardupilot import CMAC_HOME
+
+        return CMAC_HOME
 
     @property
     def ports(self) -> InstancePorts:
@@ -106,8 +117,8 @@ class VehicleSpec:
         cmd = [sys.executable, "-m", "sitl", "--airframe", self.airframe, "--instance",
                str(self.instance), "--port", str(self.sim_port), "--seed", str(self.seed)]
         cmd += ["--lockstep"] if self.lockstep else ["--speed", repr(self.speed)]
-        if self.home:
-            cmd += ["--home", self.home]
+        if self.plant_home:
+            cmd.append("--home=" + self.plant_home)  # "=": a latitude may start with "-"
         if self.wind:
             cmd.append("--wind=" + ",".join(repr(float(v)) for v in self.wind))  # "=": a value may start with "-"
         if self.turbulence:
@@ -145,6 +156,10 @@ class VehicleSpec:
             cmd.append("--quiet")
         if self.signing_key:
             cmd += ["--signing-key", self.signing_key]
+        if self.flavour != "px4":
+            cmd += ["--flavour", self.flavour]
+        if self.tcp_port is not None:
+            cmd += ["--tcp-port", str(self.tcp_port)]
         return cmd + self.autopilot_args
 
     def _log_args(self) -> list[str]:

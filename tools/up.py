@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mavlink", metavar="URL", action="append", default=[],
                    help="extra autopilot link (udpout:HOST:PORT, udpin:HOST:PORT)")
     options.add_signing_argument(p)
+    options.add_flavour_argument(p)
+    p.set_defaults(home=None)  # none given: the flavour's (PX4's Zürich, ArduPilot's CMAC)
     options.add_log_arguments(p, "the MCAP logs go", rate=None)
     from quadsitl.log import live
 
@@ -61,7 +63,8 @@ def _specs(args: argparse.Namespace):
     specs = []
     for i in range(args.instance, args.instance + args.instances):
         spec = VehicleSpec(instance=i, airframe=args.airframe, lockstep=options.is_lockstep(args),
-                           speed=args.speed or 1.0, seed=args.seed + i, home=str(args.home), wind=args.wind,
+                           speed=args.speed or 1.0, seed=args.seed + i, home=str(args.home) if args.home else None,
+                           flavour=args.flavour, wind=args.wind,
                            turbulence=args.turbulence, noise=not args.no_noise, duration=args.duration,
                            estimator=args.estimator, script=args.script, params=params,
                            extra_links=list(args.mavlink), log_dir=args.log_dir, no_log=args.no_log,
@@ -88,6 +91,12 @@ def run(args: argparse.Namespace) -> int:
               f"telemetry to udp {HOST}:{spec.gcs_port or 14550} (QGroundControl, MAVProxy); API to udp "
               f"{HOST}:{spec.api_port or ports.api} (MAVSDK: udpin://0.0.0.0:{spec.api_port or ports.api})",
               flush=True)
+        if spec.flavour == "ardupilot":
+            from autopilot.gcs.ardupilot import default_tcp_port
+
+            print(f"    ArduCopter on the wire: MAVLink TCP server {HOST}:{default_tcp_port(spec.instance)} (DroneKit: "
+                  f"connect('tcp:{HOST}:{default_tcp_port(spec.instance)}'), Mission Planner), home "
+                  f"{spec.plant_home}", flush=True)
     stop_on_signals()
     vehicles = [VehicleProcesses(spec) for spec in specs]
     view = _run_view(args)

@@ -252,7 +252,7 @@ class CommandService:
 
     def set_mission_current(self, p, frame, source) -> Result:
         c = self.commander
-        seq = _int_param(p, 0)
+        seq = _int_param(p, 0) - self.gcs.missions.home_offset
         if c.mission is None or not 0 <= seq < len(c.mission.items):
             return Result(DENIED, f"no mission item {seq}")
         c.mission.set_current(seq)

@@ -41,6 +41,7 @@ class Schedule:
     next_due_us: dict[str, int] = field(default_factory=dict)
     next_any_us: int = 0  # the earliest of next_due_us: most frames nothing is due and the schedule is skipped
     _streams: list | None = field(default=None, repr=False)  # (name, builder, interval µs), from the two above
+    table: dict | None = None  # name → (builder, default rate Hz): the flavour's; None: telemetry.STREAMS
 
     def set_interval(self, name: str, interval_us: int | None) -> None:
         """Override a stream's interval (µs; −1 stops it), or go back to its default rate (None)."""
@@ -61,7 +62,7 @@ class Schedule:
         """The streams sent on schedule, with their intervals (µs); HEARTBEAT has its own."""
         if self._streams is None:
             out = []
-            for name, (builder, rate) in telemetry.STREAMS.items():
+            for name, (builder, rate) in (self.table or telemetry.STREAMS).items():
                 interval = self.intervals_us.get(name)
                 if interval is None:
                     if rate <= 0:
@@ -134,7 +135,7 @@ class GroundLink:
             return self.schedule
         peer = self.heard(addr, time.monotonic())
         if peer.schedule is None:
-            peer.schedule = Schedule(dict(self.schedule.intervals_us))
+            peer.schedule = Schedule(dict(self.schedule.intervals_us), table=self.schedule.table)
         return peer.schedule
 
     def targets(self, now_wall: float) -> list[Address]:
@@ -179,13 +180,19 @@ class RefusalLimit:
 
 
 class GroundInterface:
-    def __init__(self, autopilot, links: list[tuple[str, LinkUrl | None, Address]], signing=None):
-        """links: (name, url, local address); url None = udpout to nothing fixed. signing: a gcs.signing.Signing."""
+    def __init__(self, autopilot, links: list[tuple[str, LinkUrl | None, Address]], signing=None, flavour=None):
+        """links: (name, url, local address); url None = udpout to nothing fixed. signing: a gcs.signing.Signing.
+        flavour: None (PX4 on the wire) or a flavour object (gcs.ardupilot) that attaches its handlers."""
         self.ap = autopilot
         self.sysid = autopilot.sysid
         self.links: list[GroundLink] = []
+        self.streams, self.by_id = telemetry.STREAMS, telemetry.BY_ID  # a flavour may replace them
         for name, url, local in links:
-            if url is not None and url.kind == "udpin":
+            if url is not None and url.kind == "tcpin":  # a TCP server: every client that connects is a peer
+                from autopilot.gcs.tcp import TcpLink
+
+                udp, remote = TcpLink(name, self.sysid, 1, local=url.address), None
+            elif url is not None and url.kind == "udpin":
                 udp = UdpLink(name, self.sysid, 1, local=url.address, learn_peer=False)
                 remote = None
             else:
@@ -224,6 +231,9 @@ class GroundInterface:
             "TIMESYNC": self._on_timesync,
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
         }
+        self.flavour = flavour
+        if flavour is not None:
+            flavour.attach(self)
         if signing is not None:
             signing.attach(self)
         self.last_gcs_heartbeat_wall: float | None = None
@@ -245,6 +255,8 @@ class GroundInterface:
         """After an autopilot reboot: keep the links, follow the fresh state."""
         self.ap = autopilot
         autopilot.commander.listeners.append(self._state_changed)
+        if self.flavour is not None:
+            self.flavour.rebind(autopilot)
         self.missions.reload()
 
     # --- sending ------------------------------------------------------------------------------------------------
@@ -299,7 +311,7 @@ class GroundInterface:
             self.ap.commander.say(f"{count} more STATUSTEXTs about {kind} not shown", mavlink.MAV_SEVERITY_WARNING)
 
     def _state_changed(self, what: str) -> None:
-        self.send(telemetry.heartbeat(self.ap))  # at once on arming and mode changes: tools read state from it
+        self.send(self.streams["HEARTBEAT"][0](self.ap))  # at once on arming and mode changes: tools read state from it
         self._heartbeat_wall = time.monotonic()
 
     # --- the per-frame work -------------------------------------------------------------------------------------
@@ -313,7 +325,7 @@ class GroundInterface:
         # heartbeat: 1 Hz of sim time, and never less than 1 Hz of wall time (GCS timeouts run on the wall clock)
         if t_us - self._heartbeat_sim >= 1_000_000 or now_wall - self._heartbeat_wall >= 1.0:
             self._heartbeat_sim, self._heartbeat_wall = t_us, now_wall
-            self.send(telemetry.heartbeat(self.ap))
+            self.send(self.streams["HEARTBEAT"][0](self.ap))
         self._frame_cache.clear()
         pending = self._pending
         for gl in self.links:
@@ -343,7 +355,7 @@ class GroundInterface:
         now_wall = time.monotonic()
         if now_wall - self._heartbeat_wall >= 1.0:
             self._heartbeat_wall = now_wall
-            self.send(telemetry.heartbeat(self.ap))
+            self.send(self.streams["HEARTBEAT"][0](self.ap))
 
     def send_next(self) -> bool:
         """Send one of the telemetry messages service() found due; False if none is left. The autopilot calls this in
@@ -372,6 +384,9 @@ class GroundInterface:
             if time.perf_counter() >= end:
                 break  # the rest waits for the next call
             received = gl.udp.receive(MESSAGES_PER_FRAME)
+            accepted = getattr(gl.udp, "accepted", None)  # TCP clients connected now: peers before they speak
+            while accepted:
+                gl.heard(accepted.pop(), time.monotonic()).heartbeat = True
             for msg, addr in received:
                 if not blackout:
                     self.dispatch(msg, (gl, addr))
@@ -432,7 +447,7 @@ class GroundInterface:
         gl, addr = source
         schedule = gl.schedule_of(addr)
         if not msg.start_stop:
-            for name in telemetry.STREAMS:
+            for name in self.streams:
                 if name not in ("HEARTBEAT",):
                     schedule.set_interval(name, -1)
         else:
@@ -440,7 +455,7 @@ class GroundInterface:
 
     def set_interval(self, source, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL for the peer that asked (µs; 0 = default rate, < 0 = stop)."""
-        name = telemetry.BY_ID.get(msg_id)
+        name = self.by_id.get(msg_id)
         if name is None:
             return False
         gl, addr = source
@@ -453,10 +468,10 @@ class GroundInterface:
         return True
 
     def request_message(self, msg_id: int, source) -> bool:
-        name = telemetry.BY_ID.get(msg_id)
+        name = self.by_id.get(msg_id)
         if name is None:
             return False
-        msg = telemetry.STREAMS[name][0](self.ap)
+        msg = self.streams[name][0](self.ap)
         if msg is None:
             return False
         self.reply(msg, source)

@@ -7,6 +7,7 @@ refused with the matching MISSION_ACK error, and the previous list stays as it w
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -84,6 +85,14 @@ class MissionService:
         self.gcs = gcs
         self.lists: dict[int, list[MissionItem]] = {MISSION: [], FENCE: [], RALLY: []}
         self.upload: Upload | None = None
+        # what a flavour changes (gcs.ardupilot): item 0 of a mission on the wire is home (1) or the first item (0);
+        # uploads requested with MISSION_REQUEST (float) or MISSION_REQUEST_INT; a handler for items with
+        # current = 2 (GUIDED targets); whether the fence is switched on; the home item of a download
+        self.home_offset = 0
+        self.request_float = False
+        self.guided = None
+        self.fence_enabled = None
+        self.home_item = None
 
     @property
     def commander(self):
@@ -114,10 +123,13 @@ class MissionService:
         up = self.upload
         up.asked_wall = time.monotonic()
         up.attempts += 1
-        self.gcs.reply(M.MAVLink_mission_request_int_message(up.target[0], up.target[1], len(up.items),
-                                                             up.mission_type), up.source)
+        request = M.MAVLink_mission_request_message if self.request_float else M.MAVLink_mission_request_int_message
+        self.gcs.reply(request(up.target[0], up.target[1], len(up.items), up.mission_type), up.source)
 
     def on_item(self, msg, source) -> None:
+        if msg.current == 2 and self.guided is not None:  # not a mission item: a target to fly to now
+            self.guided(msg, source)
+            return
         up = self.upload
         mission_type = getattr(msg, "mission_type", MISSION)
         target = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -139,7 +151,13 @@ class MissionService:
                                msg.autocontinue, mission_type)
         else:
             item = MissionItem.from_message(msg)
-        problem = item_problem(item, up.count) if mission_type == MISSION else _fence_or_rally_problem(item)
+        offset = self.home_offset if mission_type == MISSION else 0
+        if offset and item.seq == 0:
+            problem = None  # home: taken as it comes, replaced by the vehicle's own
+        elif mission_type == MISSION:
+            problem = item_problem(dataclasses.replace(item, seq=item.seq - offset), up.count - offset)
+        else:
+            problem = _fence_or_rally_problem(item)
         if problem:
             self._fail(*problem)
             return
@@ -149,9 +167,10 @@ class MissionService:
             self._request_next()
             return
         self.upload = None
-        self._commit(mission_type, up.items)
+        items = _shifted(up.items[offset:], -offset)
+        self._commit(mission_type, items)
         kind = {MISSION: "Mission", FENCE: "Geofence", RALLY: "Rally points"}[mission_type]
-        self.commander.say(f"{kind} uploaded: {len(up.items)} items")
+        self.commander.say(f"{kind} uploaded: {len(items)} items")
         self._ack(up.source, up.target, M.MAV_MISSION_ACCEPTED, mission_type)
 
     def _fail(self, code: int, reason: str) -> None:
@@ -173,9 +192,14 @@ class MissionService:
             c.mission = runner
             self.announce_current()
         elif mission_type == FENCE:
-            self.gcs.ap.failsafes.set_fence(items)
+            on = self.fence_enabled is None or self.fence_enabled()
+            self.gcs.ap.failsafes.set_fence(items if on else [])
         else:
             c.rally_points = list(items)
+
+    def apply_fence(self) -> None:
+        """The fence switched on or off (FENCE_ENABLE): the failsafe gets the uploaded one, or none."""
+        self._commit(FENCE, self.lists[FENCE])
 
     def reload(self) -> None:
         """Give a rebooted autopilot the stored lists again (PX4 keeps missions across reboots too)."""
@@ -189,13 +213,16 @@ class MissionService:
         if mission_type not in self.lists:
             self._ack(source, target, M.MAV_MISSION_UNSUPPORTED, mission_type)
             return
-        self.gcs.reply(M.MAVLink_mission_count_message(target[0], target[1], len(self.lists[mission_type]),
+        offset = self.home_offset if mission_type == MISSION else 0
+        self.gcs.reply(M.MAVLink_mission_count_message(target[0], target[1], len(self.lists[mission_type]) + offset,
                                                        mission_type), source)
 
     def on_request(self, msg, source) -> None:
         mission_type = getattr(msg, "mission_type", MISSION)
         target = (msg.get_srcSystem(), msg.get_srcComponent())
         items = self.lists.get(mission_type)
+        if items is not None and mission_type == MISSION and self.home_offset:
+            items = [self.home_item()] + _shifted(items, self.home_offset)
         if items is None or not 0 <= msg.seq < len(items):
             self._ack(source, target, M.MAV_MISSION_INVALID_SEQUENCE, mission_type)
             return
@@ -226,19 +253,18 @@ class MissionService:
 
     def on_set_current(self, msg, source) -> None:
         c = self.commander
-        if c.mission is None or not 0 <= msg.seq < len(c.mission.items):
+        seq = max(0, msg.seq - self.home_offset)  # (ArduPilot takes 0, home, as the first item)
+        if c.mission is None or not 0 <= seq < len(c.mission.items):
             self.gcs.refusal("MISSION_SET_CURRENT", f"MISSION_SET_CURRENT refused: seq {msg.seq}: no such item")
             return
-        c.mission.set_current(msg.seq)
+        c.mission.set_current(seq)
         c.task = None if c.mode == Mode.MISSION else c.task
 
     def announce_current(self) -> None:
-        from autopilot.gcs.telemetry import mission_current
-
-        self.gcs.send(mission_current(self.gcs.ap))
+        self.gcs.send(self.gcs.streams["MISSION_CURRENT"][0](self.gcs.ap))
 
     def _reached(self, seq: int) -> None:
-        self.gcs.send(M.MAVLink_mission_item_reached_message(seq))
+        self.gcs.send(M.MAVLink_mission_item_reached_message(seq + self.home_offset))
 
     def update(self, t_us: int) -> None:
         up = self.upload
@@ -257,3 +283,11 @@ def _int_frame(frame: int) -> int:
 def _float_frame(frame: int) -> int:
     return {M.MAV_FRAME_GLOBAL_INT: M.MAV_FRAME_GLOBAL,
             M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: M.MAV_FRAME_GLOBAL_RELATIVE_ALT}.get(frame, frame)
+
+
+def _shifted(items: list[MissionItem], by: int) -> list[MissionItem]:
+    """Items renumbered by `by` (home at 0 on the wire, or not), DO_JUMP targets with them."""
+    if not by:
+        return list(items)
+    return [dataclasses.replace(i, seq=i.seq + by, param1=i.param1 + by if i.command == M.MAV_CMD_DO_JUMP
+                                else i.param1) for i in items]

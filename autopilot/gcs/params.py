@@ -19,6 +19,7 @@ class ParamService:
     def __init__(self, gcs):
         self.gcs = gcs
         self.names = [d.name for d in DEFINITIONS]
+        self.known = BY_NAME  # the names a request may give (a flavour may have others)
         self.changed: set[str] = set()  # set over MAVLink: what the parameter file keeps
         self.lists: OrderedDict = OrderedDict()  # (link name, address) → [source, next index] of a list download
 
@@ -63,7 +64,7 @@ class ParamService:
             name = self.names[msg.param_index]
         else:
             name = _name(msg.param_id)
-            if name not in BY_NAME:
+            if name not in self.known:
                 self.gcs.refusal("PARAM_REQUEST_READ", f"PARAM_REQUEST_READ: unknown parameter {name!r} (param_id)")
                 return
         self.gcs.reply(self.value_message(name), source)

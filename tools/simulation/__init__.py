@@ -73,9 +73,14 @@ class Simulation(Commands, Waits):
     gcs_heartbeat: bool = False  # send GCS heartbeats (2 Hz wall) as a ground station does
     quiet: bool = False  # True: the processes print no status lines (to `output`)
     signing_key: str | None = None  # MAVLink 2 signing: the autopilot's --signing-key, and this side signs too
+    flavour: str = "px4"  # "ardupilot": ArduCopter on the wire (home CMAC unless given; TCP server on `tcp_port`)
 
     def __post_init__(self):
         self.ground = GroundLink()
+        if self.flavour == "ardupilot":
+            from autopilot.gcs.ardupilot import mode_of
+
+            self.ground.mode_of = mode_of
         self.truth_stream = TruthStream()
         self.plant_stats: dict = {}
         self._run: VehicleRun | None = None
@@ -94,6 +99,7 @@ class Simulation(Commands, Waits):
 
     def start(self) -> None:
         self.sim_port, self.gcs_port, self.api_port = free_udp_port(), free_udp_port(), free_udp_port()
+        self.tcp_port = free_udp_port() if self.flavour == "ardupilot" else None  # a number free for UDP, in a range TCP rarely uses
         truth_port = self.truth_stream.open(GCS_SYSID)
         self._run = VehicleRun(self, (self.sim_port, self.gcs_port, self.api_port), truth_port)
         self.spec = self._run.spec
@@ -109,10 +115,26 @@ class Simulation(Commands, Waits):
             if time.monotonic() > deadline:
                 raise SimulationTimeout(f"no HEARTBEAT from the autopilot within {START_TIMEOUT_S:g} s of starting:\n"
                                         + self.output_text())
+        if self.tcp_port is not None:
+            self._wait_tcp(deadline)
         if self.signing_key:  # now: pymavlink starts a new codec when it first sees MAVLink 2, and the key with it
             from autopilot.gcs.signing import key_from_text
 
             self.mav.setup_signing(key_from_text(self.signing_key), sign_outgoing=True)
+
+    def _wait_tcp(self, deadline: float) -> None:
+        """Until the autopilot's TCP server takes connections (it binds after the herald's first HEARTBEAT)."""
+        import socket
+
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", self.tcp_port), timeout=1.0).close()
+                return
+            except OSError:
+                self.pump(0.1)
+            if self.processes_exited() or time.monotonic() > deadline:
+                raise SimulationTimeout(f"the autopilot's TCP server on port {self.tcp_port} did not start:\n"
+                                        + self.output_text())
 
     def stop(self) -> None:
         if self._run is not None:
@@ -206,4 +228,4 @@ class Simulation(Commands, Waits):
     @property
     def mode(self) -> Mode | None:
         hb = self.heartbeat()
-        return Mode.from_custom_mode(hb.custom_mode) if hb else None
+        return self.ground.mode_of(hb.custom_mode) if hb else None

@@ -51,6 +51,7 @@ class GroundLink:
     def __init__(self):
         self.mav = None  # the mavutil connection, once connected
         self.sysid = 0
+        self.mode_of = Mode.from_custom_mode  # HEARTBEAT.custom_mode → our Mode (the flavour's numbering)
         self.messages: dict[str, object] = {}  # the latest of each type
         self.collected: dict[str, list] = {}  # every message of the types being collected
         self.statustexts: list[str] = []
@@ -112,7 +113,7 @@ class GroundLink:
             self._change("current", msg.seq)
         elif kind == "HEARTBEAT":
             self._change("armed", bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED))
-            mode = Mode.from_custom_mode(msg.custom_mode)
+            mode = self.mode_of(msg.custom_mode)
             self._change("mode", mode.name if mode else str(msg.custom_mode))
         elif kind == "EXTENDED_SYS_STATE":
             self._change("landed", msg.landed_state)

@@ -55,7 +55,8 @@ class VehicleRun:
             estimator=sim.estimator, script=sim.script, params=dict(sim.params), simulator_port=simulator_port,
             gcs_port=gcs_port, api_port=api_port, truth_out=[f"127.0.0.1:{truth_port}"], log_dir=sim.log_dir,
             no_log=sim.log_dir is None, plant_args=plant_args(sim), autopilot_args=autopilot_args(sim, self.state_dir),
-            stats_file=self.stats_path, quiet=sim.quiet, signing_key=sim.signing_key)
+            stats_file=self.stats_path, quiet=sim.quiet, signing_key=sim.signing_key, flavour=sim.flavour,
+            tcp_port=sim.tcp_port)
         self.out = open(sim.output, "w") if sim.output else tempfile.TemporaryFile("w+")
         self.processes: VehicleProcesses | None = None
 

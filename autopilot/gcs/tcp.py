@@ -1,0 +1,178 @@
+"""A MAVLink TCP server link (ArduPilot SITL's 5760 + 10·i, where DroneKit and Mission Planner connect), with the
+interface of quadsitl.mavlink.UdpLink that the ground interface uses: each connected client is a peer, its address
+the client's (host, port).
+
+One epoll descriptor stands for the listening socket and every connection (`sock`), so the autopilot's single wait
+and the ground interface's per-frame readiness check see a TCP client as they see a UDP peer. Reading is bounded as
+on UDP (max_datagrams reads of at most READ_BYTES); a client that does not read what we send has its frames dropped
+(its socket buffer full), never queued by us; at most CLIENTS connections, the oldest closed first.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+
+from quadsitl import mavlink_fast
+from quadsitl.errors import UserError
+from quadsitl.mavlink import Address, PARSERS_KEPT, codec
+
+CLIENTS = 8
+READ_BYTES = 4096
+
+
+class TcpLink:
+    def __init__(self, name: str, sysid: int, compid: int, *, local: Address, tap=None):
+        self.name = name
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.listener.bind(local)
+        except OSError as exc:
+            self.listener.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise UserError(f"{name}: TCP port {local[1]} on {local[0]} is in use (is another instance running? "
+                                "try --instance N or --tcp-port)") from None
+            raise UserError(f"{name}: cannot bind TCP {local[0]}:{local[1]} ({exc.strerror})") from None
+        self.listener.listen(4)
+        self.listener.setblocking(False)
+        self.local = self.listener.getsockname()
+        self.remote = None
+        self.mav = codec(sysid, compid)
+        self.tap = tap
+        self.sock = select.epoll()  # readable when the listener or any connection is
+        self.sock.register(self.listener.fileno(), select.EPOLLIN)
+        self.clients: dict[Address, socket.socket] = {}  # oldest first
+        self._parsers: dict[Address, object] = {}
+        self.sent = self.received = self.bad = 0
+        self.last_datagrams = 0
+        self.accepted: list[Address] = []  # clients connected since the ground interface last looked
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def pack(self, msg) -> bytes:
+        data = mavlink_fast.pack(msg, self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
+
+    def pack_again(self, frame: bytes, msg) -> bytes:
+        data = mavlink_fast.renumber(frame, self.mav.seq, msg.crc_extra) if not self.mav.signing.sign_outgoing \
+            else None
+        if data is None:
+            return self.pack(msg)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
+
+    def send(self, msg, to: Address | None = None):
+        if to is None:
+            return None
+        data = self.pack(msg)
+        self.send_bytes(data, to)
+        if self.tap:
+            self.tap(self.name, "out", data, msg)
+        return data
+
+    def send_bytes(self, data: bytes, to: Address | None = None) -> None:
+        conn = self.clients.get(to)
+        if conn is None:
+            return
+        try:
+            sent = conn.send(data)
+            if sent < len(data):  # the client does not keep up: a cut frame would corrupt its stream
+                self._drop(to)
+                return
+            self.sent += 1
+        except BlockingIOError:
+            pass  # its buffer is full: this frame is lost, as on a radio link
+        except OSError:
+            self._drop(to)
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, addr = self.listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.clients[addr] = conn
+            self.sock.register(conn.fileno(), select.EPOLLIN)
+            self.accepted.append(addr)
+            while len(self.clients) > CLIENTS:
+                self._drop(next(iter(self.clients)))
+
+    def _drop(self, addr: Address) -> None:
+        conn = self.clients.pop(addr, None)
+        self._parsers.pop(addr, None)
+        if conn is not None:
+            try:
+                self.sock.unregister(conn.fileno())
+            except (OSError, ValueError):
+                pass
+            conn.close()
+
+    def receive(self, max_datagrams: int | None = None) -> list[tuple[object, Address]]:
+        """The messages waiting on every connection (at most max_datagrams reads in all), with their client."""
+        self._accept()
+        out = []
+        taken = self.last_datagrams = 0
+        for addr, conn in list(self.clients.items()):
+            while max_datagrams is None or taken < max_datagrams:
+                try:
+                    data = conn.recv(READ_BYTES)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    data = b""
+                if not data:  # the client has gone
+                    self._drop(addr)
+                    break
+                taken += 1
+                self.last_datagrams = taken
+                parser = self._parsers.get(addr)
+                if parser is None:
+                    parser = self._parsers[addr] = codec(self.mav.srcSystem, self.mav.srcComponent)
+                    parser.signing = self.mav.signing  # the link's key and streams, as UdpLink's parsers
+                    while len(self._parsers) > PARSERS_KEPT:
+                        del self._parsers[next(iter(self._parsers))]
+                try:
+                    messages = parser.parse_buffer(data) or []
+                except Exception:  # garbage: counted, the stream goes on
+                    self.bad += 1
+                    continue
+                for msg in messages:
+                    if msg.get_type() == "BAD_DATA":
+                        self.bad += 1
+                        continue
+                    self.received += 1
+                    if self.tap:
+                        self.tap(self.name, "in", msg.get_msgbuf(), msg)
+                    out.append((msg, addr))
+        return out
+
+    def discard(self, max_datagrams: int) -> int:
+        """A flood: read and drop up to max_datagrams chunks, unparsed."""
+        dropped = 0
+        for addr, conn in list(self.clients.items()):
+            while dropped < max_datagrams:
+                try:
+                    if not conn.recv(READ_BYTES):
+                        self._drop(addr)
+                        break
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    self._drop(addr)
+                    break
+                dropped += 1
+        return dropped
+
+    def close(self) -> None:
+        for addr in list(self.clients):
+            self._drop(addr)
+        self.sock.close()
+        self.listener.close()
