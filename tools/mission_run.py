@@ -40,6 +40,9 @@ STALL_WALL_S = 60.0  # no sim time passing for this long (wall): the simulation 
 GCS_LOSS_MARGIN_S = 2.0  # wall seconds beyond COM_DL_LOSS_T a simulated link loss must last to be noticed
 
 
+FLAVOUR_LABELS = {"px4": "PX4 (--flavour px4)", "ardupilot": "ArduCopter (--flavour ardupilot)"}
+
+
 class RunError(Exception):
     """The flight could not be carried out (the vehicle refused the mission, would not arm, a process died)."""
 
@@ -55,6 +58,7 @@ class RunOptions:
     inertia_scale: float = 1.0
     extra: dict | None = None  # recorded in the report as "parameters" (campaign draws)
     signing_key: str | None = None  # MAVLink 2 signing on the ground links (--signing-key)
+    flavour: str = "px4"  # what the vehicle is on the wire: px4 or ardupilot (--flavour)
 
 
 # --- loading ---------------------------------------------------------------------------------------------------------
@@ -84,9 +88,13 @@ def load_test(path: str | Path, mission_path: str | Path | None = None):
     return scenario, mission
 
 
-def vehicle_home(scenario, mission):
-    from quadsitl.geodesy import DEFAULT_HOME
+def vehicle_home(scenario, mission, flavour: str = "px4"):
+    from quadsitl.geodesy import DEFAULT_HOME, GeoPoint
 
+    if flavour == "ardupilot":  # ArduPilot SITL's home when neither the scenario nor the file gives one
+        from autopilot.gcs.ardupilot import CMAC_HOME
+
+        return scenario.home or mission.home or GeoPoint.parse(CMAC_HOME)
     return scenario.home or mission.home or DEFAULT_HOME
 
 
@@ -141,11 +149,12 @@ def build_simulation(scenario, mission, run_dir: Path, options: RunOptions, spee
         airframe=scenario.airframe, lockstep=speed is None, speed=speed or 1.0, seed=scenario.seed,
         noise=scenario.sensors.noise, noise_scale=scenario.sensors.noise_scale if scenario.sensors.noise else 1.0,
         wind=tuple(w.mean_ned_m_s), turbulence=w.turbulence_w20_m_s, gusts=list(w.gusts),
-        home=str(vehicle_home(scenario, mission)), battery_soc=scenario.initial_soc, faults=faults,
+        home=str(vehicle_home(scenario, mission, options.flavour)), battery_soc=scenario.initial_soc, faults=faults,
         gcs_loss=gcs_loss, mass_scale=options.mass_scale, inertia_scale=options.inertia_scale,
         params=dict(scenario.params), script=f"wait {options.arm_at_s!r}; arm",
         log_dir=str(run_dir) if options.log or gcs_loss else None, output=str(run_dir / "processes.log"),
-        gcs_heartbeat=True, autopilot_args=["--no-param-file"], quiet=False, signing_key=options.signing_key)
+        gcs_heartbeat=True, autopilot_args=["--no-param-file"], quiet=False, signing_key=options.signing_key,
+        flavour=options.flavour)
 
 
 class Progress:
@@ -195,7 +204,7 @@ def fly(scenario, mission, run_dir: str | Path, options: RunOptions = RunOptions
     run_dir.mkdir(parents=True, exist_ok=True)
     params = effective_params(scenario)
     speed, note = pace_for(scenario, options, params)
-    home = vehicle_home(scenario, mission)
+    home = vehicle_home(scenario, mission, options.flavour)
     time_limit = scenario.time_limit_s
     progress = Progress(not options.quiet)
     if note and not options.quiet:
@@ -242,7 +251,8 @@ def fly(scenario, mission, run_dir: str | Path, options: RunOptions = RunOptions
                         raise RunError("the vehicle did not arm" + (f": {why[-1]}" if why else ""))
                 current = sim.messages.get("MISSION_CURRENT")
                 mode = sim.mode.name if sim.mode else "?"
-                progress.update(now, f"{(current.seq if current else 0) + 1}/{total}", mode)
+                seq = current.seq - sim.ground.seq_offset if current else 0  # (ArduPilot counts home as 0)
+                progress.update(now, f"{seq + 1}/{total}", mode)
                 exited = sim.processes_exited()
                 if exited:
                     raise RunError(f"the {exited[0]} exited ({exited[1]}) at t = {now:.1f} s")
@@ -283,7 +293,7 @@ def fly(scenario, mission, run_dir: str | Path, options: RunOptions = RunOptions
               "mission": str(scenario.mission_path) if scenario.mission_path else None, "seed": scenario.seed,
               "expect": {"outcome": scenario.expect.outcome, "failsafe": scenario.expect.failsafe,
                          "failed_checks": list(scenario.expect.failed_checks)},
-              "parameters": options.extra or {}, "lockstep": speed is None}
+              "parameters": options.extra or {}, "lockstep": speed is None, "flavour": options.flavour}
     if error is not None:
         report.update({"verdict": "error", "passed": False, "reasons": [error], "checks": [], "crash": None,
                        "flight": None})
@@ -362,7 +372,8 @@ def _copy_inputs(scenario, run_dir: Path) -> None:
 # --- printing --------------------------------------------------------------------------------------------------------
 def format_report(report: dict) -> str:
     lines = [f"{report['scenario']}: seed {report['seed']}, expected {report['expect']['outcome']}"
-             + (f" ({report['expect']['failsafe']})" if report['expect']['failsafe'] else "")]
+             + (f" ({report['expect']['failsafe']})" if report['expect']['failsafe'] else "")
+             + f", flown as {FLAVOUR_LABELS.get(report.get('flavour', 'px4'), report.get('flavour'))}"]
     if report["checks"]:
         rows = [("check", "result", "measured", "limit")]
         for ch in report["checks"]:
@@ -410,6 +421,7 @@ def add_run_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
     q.add_argument("--quiet", action="store_true", help="no progress line")
     options.add_signing_argument(q)
+    options.add_flavour_argument(q)
     from quadsitl.log import live
 
     live.add_arguments(q)
@@ -441,7 +453,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         report = fly(scenario, mission, out, RunOptions(speed=args.speed, arm_at_s=args.arm_at,
                                                         log=not args.no_log, plots=not args.no_plots,
-                                                        quiet=args.quiet, signing_key=args.signing_key))
+                                                        quiet=args.quiet, signing_key=args.signing_key,
+                                                        flavour=args.flavour))
     finally:
         if view:
             os.environ.pop(RERUN_ENV, None)

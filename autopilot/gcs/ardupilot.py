@@ -114,7 +114,7 @@ class ArduPilotFlavour:
         missions.home_offset = 1
         missions.request_float = True
         missions.guided = self.on_guided_item
-        missions.fence_enabled = lambda: self.params.own["FENCE_ENABLE"] >= 1
+        missions.fence_enabled = lambda: self.params.own["FENCE_ENABLE"] >= 1 and int(self.params.own["FENCE_TYPE"]) & 4
         missions.home_item = self.home_item
         gcs.handlers.update({
             "SET_MODE": self.on_set_mode,
@@ -144,7 +144,7 @@ class ArduPilotFlavour:
         """A fresh autopilot (at start, after a reboot): it boots in STABILIZE."""
         self.selected = STABILIZE
         ap.commander.mode = Mode.STABILIZED
-        self.gcs.missions.apply_fence()
+        self._apply_fence()
 
     @property
     def commander(self):
@@ -369,12 +369,16 @@ class ArduPilotFlavour:
         if name.startswith("SR") and name[2:name.index("_")].isdigit():
             self._apply_stream_rates(int(name[2:name.index("_")]))
         elif name.startswith("FENCE_"):
-            self.gcs.missions.apply_fence()
-            p = self.gcs.ap.params
-            kind = int(self.params.own["FENCE_TYPE"])
-            enabled = self.params.own["FENCE_ENABLE"] >= 1
-            p.set("GF_MAX_VER_DIST", self.params.own["FENCE_ALT_MAX"] if enabled and kind & 1 else 0.0)
-            p.set("GF_MAX_HOR_DIST", self.params.own["FENCE_RADIUS"] if enabled and kind & 2 else 0.0)
+            self._apply_fence()
+
+    def _apply_fence(self) -> None:
+        """FENCE_ENABLE and FENCE_TYPE: the uploaded fence (polygon and circle items) and the altitude and circle
+        limits around home (FENCE_ALT_MAX, FENCE_RADIUS) given to the failsafe, or none of them."""
+        own, p = self.params.own, self.gcs.ap.params
+        enabled, kind = own["FENCE_ENABLE"] >= 1, int(own["FENCE_TYPE"])
+        self.gcs.missions.apply_fence()
+        p.set("GF_MAX_VER_DIST", own["FENCE_ALT_MAX"] if enabled and kind & 1 else 0.0)
+        p.set("GF_MAX_HOR_DIST", own["FENCE_RADIUS"] if enabled and kind & 2 else 0.0)
 
     # --- parameters ---------------------------------------------------------------------------------------------
     def value_message(self, name: str):

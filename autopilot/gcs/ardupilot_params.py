@@ -196,7 +196,12 @@ class ArduPilotParams:
             return
         changed = {k: v for k, v in self.own.items() if k not in OWN or v != OWN[k][0]}
         changed = {k: v for k, v in changed.items() if not (k.startswith("SR") and v == -1.0)}
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(changed, indent=1, sort_keys=True))
-        tmp.replace(self.path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            tmp.write_text(json.dumps(changed, indent=1, sort_keys=True))
+            tmp.replace(self.path)
+        except OSError as exc:
+            from autopilot.param_store import warn
+
+            warn(f"parameter file {self.path}: cannot save ({exc.strerror})")

@@ -384,9 +384,11 @@ class GroundInterface:
             if time.perf_counter() >= end:
                 break  # the rest waits for the next call
             received = gl.udp.receive(MESSAGES_PER_FRAME)
-            accepted = getattr(gl.udp, "accepted", None)  # TCP clients connected now: peers before they speak
-            while accepted:
+            accepted, closed = getattr(gl.udp, "accepted", None), getattr(gl.udp, "closed", None)
+            while accepted:  # TCP clients connected now: peers before they speak
                 gl.heard(accepted.pop(), time.monotonic()).heartbeat = True
+            while closed:  # and gone: no more telemetry for them
+                gl.peers.pop(closed.pop(), None)
             for msg, addr in received:
                 if not blackout:
                     self.dispatch(msg, (gl, addr))

@@ -48,6 +48,7 @@ class TcpLink:
         self.sent = self.received = self.bad = 0
         self.last_datagrams = 0
         self.accepted: list[Address] = []  # clients connected since the ground interface last looked
+        self.closed: list[Address] = []  # clients gone since then
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -109,6 +110,7 @@ class TcpLink:
         conn = self.clients.pop(addr, None)
         self._parsers.pop(addr, None)
         if conn is not None:
+            self.closed.append(addr)
             try:
                 self.sock.unregister(conn.fileno())
             except (OSError, ValueError):

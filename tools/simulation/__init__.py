@@ -80,7 +80,7 @@ class Simulation(Commands, Waits):
         if self.flavour == "ardupilot":
             from autopilot.gcs.ardupilot import mode_of
 
-            self.ground.mode_of = mode_of
+            self.ground.mode_of, self.ground.seq_offset = mode_of, 1
         self.truth_stream = TruthStream()
         self.plant_stats: dict = {}
         self._run: VehicleRun | None = None

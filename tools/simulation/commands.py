@@ -91,7 +91,10 @@ class Commands:
         return self.command(M.MAV_CMD_DO_REPOSITION, speed, 0, 0, NAN, lat, lon, home.altitude / 1000.0 + height)
 
     def upload(self, items: list[MissionItem], mission_type: int = MISSION, timeout: float = 10.0) -> int:
-        """The MAVLink mission upload, as a GCS does it; returns the MISSION_ACK type."""
+        """The MAVLink mission upload, as a GCS does it; returns the MISSION_ACK type. The ArduPilot flavour gets
+        home as item 0 first, as ArduPilot ground stations send it (the vehicle puts its own home there)."""
+        if getattr(self, "flavour", "px4") == "ardupilot" and mission_type == MISSION and items:
+            items = [MissionItem(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL_INT)] + list(items)
         self.messages.pop("MISSION_ACK", None)
         self.mav.mav.mission_count_send(self.sysid, 1, len(items), mission_type)
         deadline = time.monotonic() + timeout
@@ -100,7 +103,7 @@ class Commands:
             ack = self.messages.pop("MISSION_ACK", None)
             if ack is not None and ack.mission_type == mission_type:
                 return ack.type
-            request = self.messages.pop("MISSION_REQUEST_INT", None)
+            request = self.messages.pop("MISSION_REQUEST_INT", None) or self.messages.pop("MISSION_REQUEST", None)
             if request is not None and request.mission_type == mission_type and request.seq < len(items):
                 item = items[request.seq].with_seq(request.seq)
                 self.mav.mav.send(item.to_message(self.sysid, 1))

@@ -52,6 +52,7 @@ class GroundLink:
         self.mav = None  # the mavutil connection, once connected
         self.sysid = 0
         self.mode_of = Mode.from_custom_mode  # HEARTBEAT.custom_mode → our Mode (the flavour's numbering)
+        self.seq_offset = 0  # 1 for ArduPilot (home is mission item 0 on the wire): events count mission items
         self.messages: dict[str, object] = {}  # the latest of each type
         self.collected: dict[str, list] = {}  # every message of the types being collected
         self.statustexts: list[str] = []
@@ -107,10 +108,10 @@ class GroundLink:
         if kind == "STATUSTEXT":
             self._statustext(msg)
         elif kind == "MISSION_ITEM_REACHED":
-            self.reached.append(msg.seq)
-            self._event("reached", msg.seq)
+            self.reached.append(msg.seq - self.seq_offset)
+            self._event("reached", msg.seq - self.seq_offset)
         elif kind == "MISSION_CURRENT":
-            self._change("current", msg.seq)
+            self._change("current", msg.seq - self.seq_offset)
         elif kind == "HEARTBEAT":
             self._change("armed", bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED))
             mode = self.mode_of(msg.custom_mode)
