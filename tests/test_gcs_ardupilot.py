@@ -188,3 +188,22 @@ def test_mission_run_flies_a_mission_planner_file_as_arducopter(tmp_path):
     assert "flown as ArduCopter (--flavour ardupilot)" in format_report(report)
     waypoints = next(ch for ch in report["checks"] if ch["name"] == "waypoints")
     assert waypoints["passed"] and waypoints["measured"].startswith("4/4 reached")
+
+
+@pytest.mark.sim(flavour="ardupilot", instance=46)
+def test_the_pytest_fixture_flies_the_ardupilot_flavour(sim):
+    """The `sim` fixture with flavour="ardupilot": the Python API's commands go the ArduCopter way."""
+    from pymavlink.dialects.v20 import common as M
+
+    from autopilot.modes import Mode
+
+    assert sim.mode == Mode.STABILIZED and sim.heartbeat().autopilot == 3
+    assert sim.set_param("RTL_ALT", 1500) == 1500
+    assert sim.set_mode(Mode.LOITER) == 0 and sim.heartbeat().custom_mode == 4  # GUIDED
+    assert sim.takeoff(6.0) == M.MAV_RESULT_DENIED  # ArduCopter takes off armed only
+    assert sim.arm() == 0 and sim.takeoff(6.0) == 0
+    sim.wait_altitude(6.0, tolerance=0.4, timeout=30)
+    assert sim.return_to_launch() == 0
+    sim.wait_until(lambda: sim.height() > 14.5, 30, "the climb to RTL_ALT, 15 m")
+    sim.wait_landed(timeout=90)
+    assert sim.heartbeat().custom_mode == 6  # RTL through the landing

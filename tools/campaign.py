@@ -179,6 +179,7 @@ class RunTask:
     parameters: dict
     logs: str
     plots: bool
+    flavour: str = "px4"  # what the vehicle is on the wire (--flavour)
 
 
 def draw(spec: CampaignSpec, index: int) -> tuple[int, dict]:
@@ -237,7 +238,7 @@ def fly_task(task: RunTask) -> dict:
     try:
         options = RunOptions(log=task.logs == "all", plots=task.plots, quiet=True,
                              mass_scale=p.get("mass_scale", 1.0), inertia_scale=p.get("inertia_scale", 1.0),
-                             extra=dict(p, run=task.index))
+                             extra=dict(p, run=task.index), flavour=task.flavour)
         report = _fly_safely(fly, scenario, mission, scratch, options, task)
         if task.logs == "failed" and not report["passed"]:
             # Logging costs ~20 % of a flight's speed, so a passing run flies without; a failed one is flown again
@@ -520,6 +521,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster at ADDRESS ('local': a local Ray instance)")
     q.add_argument("--run", type=int, action="append", metavar="I", help="fly only run I again (repeatable)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
+    from quadsitl import options
+
+    options.add_flavour_argument(q)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -547,7 +551,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
     (out / "campaign.toml").write_text(spec.text)
-    task_list = tasks(spec, only)
+    task_list = [replace(t, flavour=args.flavour) for t in tasks(spec, only)]
     if args.ray:
         pool, backend = RayPool(args.ray), f"ray {args.ray}"
     else:

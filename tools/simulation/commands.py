@@ -17,7 +17,13 @@ NAN = float("nan")
 
 
 class Commands:
-    """The requests of a Simulation (which gives mav, sysid, messages, pump and wait_message)."""
+    """The requests of a Simulation (which gives mav, sysid, messages, pump and wait_message). With
+    flavour = "ardupilot" they go as an ArduCopter ground station sends them: mode numbers, parameters as C-cast
+    floats, NAV_TAKEOFF with the height above home (in GUIDED, armed), home as mission item 0."""
+
+    @property
+    def _ardupilot(self) -> bool:
+        return getattr(self, "flavour", "px4") == "ardupilot"
 
     def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
         """COMMAND_LONG; returns the COMMAND_ACK result (retries like a GCS, in wall time)."""
@@ -44,6 +50,9 @@ class Commands:
         from autopilot.gcs.telemetry import param_set_value, param_value_float
         from autopilot.params import BY_NAME, INT
 
+        if self._ardupilot:  # ArduPilot's encoding: the value as a float, whatever its type
+            self.mav.mav.param_set_send(self.sysid, 1, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32)
+            return float(self.wait_message("PARAM_VALUE", lambda m: m.param_id == name, timeout=5.0).param_value)
         is_int = BY_NAME[name].kind == INT if name in BY_NAME else False
         kind = M.MAV_PARAM_TYPE_INT32 if is_int else M.MAV_PARAM_TYPE_REAL32
         self.mav.mav.param_set_send(self.sysid, 1, name.encode(), param_value_float(value, is_int), kind)
@@ -51,6 +60,10 @@ class Commands:
         return param_set_value(msg.param_value, msg.param_type, is_int)
 
     def takeoff(self, height: float | None = None) -> int:
+        if self._ardupilot:  # GUIDED, then NAV_TAKEOFF to the height above home (PILOT_TKOFF_ALT if none)
+            self.set_mode(Mode.LOITER)
+            height = self.set_param("PILOT_TKOFF_ALT", 250.0) / 100.0 if height is None else height
+            return self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, height)
         if height is not None:
             self.set_param("MIS_TAKEOFF_ALT", height)
         return self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
@@ -62,6 +75,11 @@ class Commands:
         return self.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     def set_mode(self, mode: Mode) -> int:
+        if self._ardupilot:  # the ArduCopter number of the behaviour (Hold: GUIDED, which flies targets too)
+            from autopilot.gcs.ardupilot import GUIDED, NUMBER_OF
+
+            number = GUIDED if mode in (Mode.LOITER, Mode.TAKEOFF, Mode.OFFBOARD) else NUMBER_OF[mode]
+            return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub)
 
     def request(self, kind: str, timeout: float = 10.0):
