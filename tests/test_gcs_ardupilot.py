@@ -168,7 +168,7 @@ def test_identity_modes_streams_params_and_missions_over_tcp():
         last = c.recv("MISSION_ITEM_INT", lambda m: m.seq == 3)
         assert last.command == M.MAV_CMD_NAV_WAYPOINT and abs(last.x - items[3][3] * 1e7) <= 40  # float32 degrees
         c.mav.mission_set_current_send(sim.sysid, 1, 2)
-        assert c.recv("MISSION_CURRENT", lambda m: m.seq == 2).total == 4
+        assert c.recv("MISSION_CURRENT", lambda m: m.seq == 2).total == 3  # home not counted in the total
         c.m.close()
 
 

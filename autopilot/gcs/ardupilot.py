@@ -24,7 +24,7 @@ from autopilot.gcs import telemetry
 from autopilot.gcs.ardupilot_params import STREAM_GROUPS, ArduPilotParams
 from autopilot.gcs.commands import _int_param
 from autopilot.gcs.params import _name
-from autopilot.modes import Mode
+from autopilot.modes import LandedState, Mode
 from autopilot.params import ParamError
 from quadsitl.mission_items import FENCE, MISSION
 
@@ -55,7 +55,7 @@ SHOWN_AS = {STABILIZE: (Mode.STABILIZED, Mode.MANUAL), ACRO: (Mode.ACRO,), ALT_H
 NUMBER_OF = {Mode.STABILIZED: STABILIZE, Mode.MANUAL: STABILIZE, Mode.ACRO: ACRO, Mode.ALTCTL: ALT_HOLD,
              Mode.POSCTL: POSHOLD, Mode.MISSION: AUTO, Mode.TAKEOFF: GUIDED, Mode.OFFBOARD: GUIDED,
              Mode.LOITER: LOITER, Mode.RTL: RTL, Mode.LAND: LAND}
-AUTOPILOT_MODES = (AUTO, GUIDED, LOITER, RTL, LAND, BRAKE, SMART_RTL)  # GUIDED_ENABLED in base_mode
+AUTOPILOT_MODES = (AUTO, GUIDED, LOITER, RTL, POSHOLD, BRAKE, SMART_RTL)  # GUIDED_ENABLED in base_mode (Copter's)
 
 
 def mode_of(custom_mode: int) -> Mode | None:
@@ -315,8 +315,8 @@ class ArduPilotFlavour:
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if c.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        status = M.MAV_STATE_CRITICAL if c.failsafe or ap.link_lost else (
-            M.MAV_STATE_ACTIVE if c.armed else M.MAV_STATE_STANDBY)
+        status = M.MAV_STATE_CRITICAL if c.failsafe or ap.link_lost else (  # landed: STANDBY, armed or not
+            M.MAV_STATE_STANDBY if c.landed == LandedState.ON_GROUND else M.MAV_STATE_ACTIVE)
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, number, status, 3)
 
     def autopilot_version(self, ap):
@@ -325,11 +325,11 @@ class ArduPilotFlavour:
                                                    [0] * 8, 0, 0, uid, [0] * 18)
 
     def mission_current(self, ap):
-        """Seq counted with home at 0, as ArduPilot's."""
+        """seq counted with home at 0, total without it, as ArduPilot's (GCS_Common.cpp)."""
         m = ap.commander.mission
         if m is None:
             return M.MAVLink_mission_current_message(0, 0, M.MISSION_STATE_NO_MISSION, 0)
-        return M.MAVLink_mission_current_message(m.current + 1, len(m.items) + 1, m.state(ap.commander),
+        return M.MAVLink_mission_current_message(m.current + 1, len(m.items), m.state(ap.commander),
                                                  1 if self.shown() == AUTO else 0)
 
     def home_item(self):

@@ -72,15 +72,16 @@ OWN = {
     "FENCE_RADIUS": (300.0, 30.0, 10000.0, False),  # m, circle around home
     "FENCE_ALT_MAX": (100.0, 10.0, 1000.0, False),  # m above home
 }
-# SRn_*: stream rates (Hz) of link n, per ArduPilot stream group (GCS_Mavlink.cpp); our messages in each group
+# SRn_*: stream rates (Hz) of link n, per ArduPilot stream group (ArduCopter/GCS_Mavlink.cpp); those of our
+# messages in each group (the rest, e.g. EXTENDED_SYS_STATE, ATTITUDE_QUATERNION, ALTITUDE, keep their own rates)
 STREAM_GROUPS = OrderedDict([
     ("RAW_SENS", (M.MAV_DATA_STREAM_RAW_SENSORS, ())),
     ("EXT_STAT", (M.MAV_DATA_STREAM_EXTENDED_STATUS, ("SYS_STATUS", "MISSION_CURRENT", "GPS_RAW_INT",
-                                                      "NAV_CONTROLLER_OUTPUT", "EXTENDED_SYS_STATE"))),
+                                                      "NAV_CONTROLLER_OUTPUT"))),
     ("RC_CHAN", (M.MAV_DATA_STREAM_RC_CHANNELS, ("SERVO_OUTPUT_RAW",))),
     ("RAW_CTRL", (M.MAV_DATA_STREAM_RAW_CONTROLLER, ())),
     ("POSITION", (M.MAV_DATA_STREAM_POSITION, ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"))),
-    ("EXTRA1", (M.MAV_DATA_STREAM_EXTRA1, ("ATTITUDE", "ATTITUDE_QUATERNION"))),
+    ("EXTRA1", (M.MAV_DATA_STREAM_EXTRA1, ("ATTITUDE",))),
     ("EXTRA2", (M.MAV_DATA_STREAM_EXTRA2, ("VFR_HUD",))),
     ("EXTRA3", (M.MAV_DATA_STREAM_EXTRA3, ("SYSTEM_TIME", "BATTERY_STATUS", "EKF_STATUS_REPORT"))),
 ])
