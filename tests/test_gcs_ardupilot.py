@@ -207,3 +207,22 @@ def test_the_pytest_fixture_flies_the_ardupilot_flavour(sim):
     sim.wait_until(lambda: sim.height() > 14.5, 30, "the climb to RTL_ALT, 15 m")
     sim.wait_landed(timeout=90)
     assert sim.heartbeat().custom_mode == 6  # RTL through the landing
+
+
+def test_signing_holds_on_the_tcp_link():
+    """MAVLink 2 signing covers the TCP server as every ground link: unsigned requests ignored, signed ones obeyed,
+    and what the vehicle sends there signed."""
+    from autopilot.gcs.signing import key_from_text
+
+    with Simulation(flavour="ardupilot", instance=48, lockstep=True, seed=2, signing_key="tcp secret") as sim:
+        c = Client(sim)  # HEARTBEAT is accepted unsigned (ArduPilot's rule), so the client finds the vehicle
+        c.mav.param_request_read_send(sim.sysid, 1, b"RTL_ALT", -1)
+        c.wait_text("Unsigned or badly signed PARAM_REQUEST_READ ignored")
+        assert "PARAM_VALUE" not in c.seen
+        c.m.setup_signing(key_from_text("tcp secret"), sign_outgoing=True)
+        assert c.param("RTL_ALT").param_value == 3000
+        for _ in range(20):
+            c.recv("ATTITUDE")
+        signing = c.m.mav.signing  # counts since the key was set here
+        assert signing.goodsig_count > 20 and signing.badsig_count == 0 and signing.unsigned_count == 0
+        c.m.close()

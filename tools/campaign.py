@@ -446,7 +446,8 @@ def summarize(spec: CampaignSpec, results: list[dict], wall_s: float, workers: i
                       "severity": None if math.isinf(severity(r)) else round(severity(r), 3),
                       "failed": [c["name"] for c in r["checks"] if c["enabled"] and c["passed"] is False],
                       "reasons": r["reasons"], "parameters": r.get("parameters", {}),
-                      "rerun": f"quadsitl campaign run {spec.path} --run {results[i]['index']}"})
+                      "rerun": f"quadsitl campaign run {spec.path} --run {results[i]['index']}"
+                               + ("" if r.get("flavour", "px4") == "px4" else f" --flavour {r['flavour']}")})
     flights_per_min = n / wall_s * 60 if wall_s > 0 else 0.0
     return {"campaign": spec.name, "spec": str(spec.path), "test": str(spec.test_path), "seed": spec.seed,
             "runs": n, "passed": passed, "failed": n - passed - errors, "errors": errors,
