@@ -220,6 +220,9 @@ def fly(scenario, mission, run_dir: str | Path, options: RunOptions = RunOptions
     try:
         with sim:
             sim.wait_ready(timeout=options.arm_at_s)
+            if options.flavour == "ardupilot" and mission.fence_items():
+                sim.set_param("FENCE_TYPE", 4)  # ArduCopter flies an uploaded fence only when enabled: this one,
+                sim.set_param("FENCE_ENABLE", 1)  # not its default circle and ceiling, so both flavours judge alike
             for kind, items in ((FENCE, mission.fence_items()), (RALLY, mission.rally_items()),
                                 (MISSION, mission.mission_items())):
                 if items or kind == MISSION:

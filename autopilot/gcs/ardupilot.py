@@ -49,7 +49,7 @@ FLOWN = {STABILIZE: Mode.STABILIZED, ACRO: Mode.ACRO, ALT_HOLD: Mode.ALTCTL, AUT
          LOITER: Mode.LOITER, RTL: Mode.RTL, LAND: Mode.LAND, POSHOLD: Mode.POSCTL, BRAKE: Mode.LOITER,
          SMART_RTL: Mode.RTL}
 SHOWN_AS = {STABILIZE: (Mode.STABILIZED, Mode.MANUAL), ACRO: (Mode.ACRO,), ALT_HOLD: (Mode.ALTCTL,),
-            AUTO: (Mode.MISSION, Mode.TAKEOFF, Mode.LOITER, Mode.RTL, Mode.LAND),
+            AUTO: (Mode.MISSION, Mode.TAKEOFF),  # a failsafe's RTL, LAND or hold shows as that mode, as Copter's
             GUIDED: (Mode.LOITER, Mode.TAKEOFF, Mode.OFFBOARD), LOITER: (Mode.LOITER,), RTL: (Mode.RTL, Mode.LAND),
             LAND: (Mode.LAND,), POSHOLD: (Mode.POSCTL,), BRAKE: (Mode.LOITER,), SMART_RTL: (Mode.RTL, Mode.LAND)}
 NUMBER_OF = {Mode.STABILIZED: STABILIZE, Mode.MANUAL: STABILIZE, Mode.ACRO: ACRO, Mode.ALTCTL: ALT_HOLD,
@@ -144,7 +144,7 @@ class ArduPilotFlavour:
         """A fresh autopilot (at start, after a reboot): it boots in STABILIZE."""
         self.selected = STABILIZE
         ap.commander.mode = Mode.STABILIZED
-        self._apply_fence()
+        self._apply_fence(boot=True)
 
     @property
     def commander(self):
@@ -371,12 +371,15 @@ class ArduPilotFlavour:
         elif name.startswith("FENCE_"):
             self._apply_fence()
 
-    def _apply_fence(self) -> None:
+    def _apply_fence(self, boot: bool = False) -> None:
         """FENCE_ENABLE and FENCE_TYPE: the uploaded fence (polygon and circle items) and the altitude and circle
-        limits around home (FENCE_ALT_MAX, FENCE_RADIUS) given to the failsafe, or none of them."""
+        limits around home (FENCE_ALT_MAX, FENCE_RADIUS) given to the failsafe, or none of them. At boot with the
+        fence off, the limits are left as the registry has them (GF_MAX_* given with --param stay in force)."""
         own, p = self.params.own, self.gcs.ap.params
         enabled, kind = own["FENCE_ENABLE"] >= 1, int(own["FENCE_TYPE"])
         self.gcs.missions.apply_fence()
+        if boot and not enabled:
+            return
         p.set("GF_MAX_VER_DIST", own["FENCE_ALT_MAX"] if enabled and kind & 1 else 0.0)
         p.set("GF_MAX_HOR_DIST", own["FENCE_RADIUS"] if enabled and kind & 2 else 0.0)
 
