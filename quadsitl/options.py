@@ -126,8 +126,8 @@ FLAVOURS = ("px4", "ardupilot")
 def add_flavour_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flavour", choices=FLAVOURS, default="px4",
                    help="what the vehicle is on the wire: px4 (default; QGroundControl, MAVSDK) or ardupilot "
-                        "(ArduCopter 4.x: DroneKit, MAVProxy, Mission Planner; TCP 5760 + 10·instance, home CMAC "
-                        "unless --home)")
+                        "(ArduCopter 4.x: DroneKit, MAVProxy, Mission Planner; a TCP server on 5760 + 10·instance; "
+                        "up, mission run and the Python API put home at CMAC unless --home)")
 
 
 def add_timing_arguments(p: argparse.ArgumentParser) -> None:

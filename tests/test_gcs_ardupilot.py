@@ -226,3 +226,17 @@ def test_signing_holds_on_the_tcp_link():
         signing = c.m.mav.signing  # counts since the key was set here
         assert signing.goodsig_count > 20 and signing.badsig_count == 0 and signing.unsigned_count == 0
         c.m.close()
+
+
+def test_mission_run_judges_a_fenced_scenario_alike_as_arducopter(tmp_path):
+    """The no-fly scenario (an exclusion circle on the route): as ArduCopter the fence is enabled for the uploaded
+    fence only, a breach switches AUTO to RTL, and the checks see the same flight as with PX4."""
+    from tools.mission_run import RunOptions, fly, format_report, load_test
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    scenario, mission = load_test(examples / "square_nofly.toml")
+    report = fly(scenario, mission, tmp_path / "run", RunOptions(flavour="ardupilot", log=False, plots=False,
+                                                               quiet=True))
+    assert report["passed"] and report["flight"]["failsafes"] == ["geofence"], format_report(report)
+    altitude = next(ch for ch in report["checks"] if ch["name"] == "altitude")
+    assert altitude["passed"]  # the RTL climb is not judged as a mission leg: it is RTL, not AUTO
