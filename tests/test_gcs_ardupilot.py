@@ -92,7 +92,8 @@ def test_identity_modes_streams_params_and_missions_over_tcp():
         assert (hb.autopilot, hb.type, hb.custom_mode) == (M.MAV_AUTOPILOT_ARDUPILOTMEGA, M.MAV_TYPE_QUADROTOR, 0)
         assert c.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == M.MAV_RESULT_ACCEPTED
         version = c.seen.get("AUTOPILOT_VERSION") or c.recv("AUTOPILOT_VERSION")  # (it comes before the ACK)
-        assert version.flight_sw_version >> 24 == 4 and version.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        assert version.flight_sw_version >> 24 == 4
+        assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
         ekf = c.recv("EKF_STATUS_REPORT", lambda e: e.flags & M.EKF_PRED_POS_HORIZ_ABS, timeout=30)
         assert ekf.flags & M.EKF_ATTITUDE and not ekf.flags & M.EKF_CONST_POS_MODE
 

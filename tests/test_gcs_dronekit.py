@@ -51,7 +51,8 @@ def test_dronekit_flies_guided_mission_and_rtl_over_tcp():
         assert steps["connected"]["autopilot"] == 3 and steps["connected"]["mode"] == "STABILIZE"  # ARDUPILOTMEGA
         assert steps["armable"]["ekf_ok"] and steps["armable"]["fix"] >= 3  # EKF_STATUS_REPORT and GPS
         # ArduCopter names and units: RTL_ALT cm, WPNAV_SPEED cm/s, ANGLE_MAX centidegrees
-        assert steps["params"]["RTL_ALT"] == pytest.approx(3000) and steps["params"]["WPNAV_SPEED"] == pytest.approx(500)
+        assert steps["params"]["RTL_ALT"] == pytest.approx(3000)
+        assert steps["params"]["WPNAV_SPEED"] == pytest.approx(500)
         assert steps["params"]["ANGLE_MAX"] == pytest.approx(3500, abs=10)
         # home at CMAC (no --home given), from item 0 of the downloaded mission
         assert abs(steps["home"]["lat"] - CMAC[0]) < 1e-5 and abs(steps["home"]["lon"] - CMAC[1]) < 1e-5

@@ -114,12 +114,11 @@ class ArduPilotFlavour:
         missions.home_offset = 1
         missions.request_float = True
         missions.guided = self.on_guided_item
-        missions.fence_enabled = lambda: self.params.own["FENCE_ENABLE"] >= 1 and int(self.params.own["FENCE_TYPE"]) & 4
+        missions.fence_enabled = self._polygons_enabled
         missions.home_item = self.home_item
         gcs.handlers.update({
             "SET_MODE": self.on_set_mode,
             "REQUEST_DATA_STREAM": self.on_request_data_stream,
-            "PARAM_REQUEST_LIST": gcs.params.on_request_list,
             "PARAM_SET": self.on_param_set,
             "SET_POSITION_TARGET_LOCAL_NED": self._guided_target(gcs.offboard.on_position_target_local),
             "SET_POSITION_TARGET_GLOBAL_INT": self._guided_target(gcs.offboard.on_position_target_global),
@@ -370,6 +369,10 @@ class ArduPilotFlavour:
             self._apply_stream_rates(int(name[2:name.index("_")]))
         elif name.startswith("FENCE_"):
             self._apply_fence()
+
+    def _polygons_enabled(self) -> bool:
+        """Whether the uploaded fence counts: FENCE_ENABLE on, with FENCE_TYPE's polygon bit (4)."""
+        return self.params.own["FENCE_ENABLE"] >= 1 and bool(int(self.params.own["FENCE_TYPE"]) & 4)
 
     def _apply_fence(self, boot: bool = False) -> None:
         """FENCE_ENABLE and FENCE_TYPE: the uploaded fence (polygon and circle items) and the altitude and circle

@@ -1,4 +1,4 @@
-"""ArduCopter's parameter names and units on the wire, mapped onto the registry's (autopilot/params.py) through one table.
+"""ArduCopter's parameter names and units on the wire, mapped onto the registry's (autopilot/params.py) by one table.
 
 Each ArduCopter name is either a view of one registry parameter (its ArduPilot unit converted from the registry's
 unit, or its values mapped one to one for the action enums), or one the flight code has no counterpart of, kept here
@@ -27,6 +27,7 @@ M = mavlink
 UNIT_FACTORS = {("m", "cm"): 100.0, ("m/s", "cm/s"): 100.0, ("m/s²", "cm/s/s"): 100.0, ("s", "ms"): 1000.0,
                 ("rad", "cdeg"): math.degrees(1.0) * 100.0, ("deg", "cdeg"): 100.0, ("°", "cdeg"): 100.0,
                 ("s", "s"): 1.0, ("", ""): 1.0, ("m", "m"): 1.0}
+SAME = "as the registry"  # the value as it is, whatever the registry's unit (the gains: by name only)
 # actions: the registry's 0 warn, 1 hold, 2 return, 3 land  ↔  ArduCopter's numbers (ArduPilot → registry)
 FENCE_ACTION = {0: 0, 1: 2, 2: 3, 3: 2, 4: 1, 5: 2}  # report, RTL/land, land, SmartRTL/RTL, brake, SmartRTL/land
 BATT_FS_ACTION = {0: 0, 1: 3, 2: 2, 3: 2, 4: 3}  # none, land, RTL, SmartRTL/RTL, SmartRTL/land
@@ -54,12 +55,12 @@ MAPPED: dict[str, tuple[str, object]] = {
     "FS_GCS_ENABLE": ("NAV_DLL_ACT", FS_GCS_ENABLE),
     "FS_GCS_TIMEOUT": ("COM_DL_LOSS_T", "s"),
     # the gains by name (the registry's act on angular acceleration: same role, other units than ArduCopter's)
-    "ATC_RAT_RLL_P": ("MC_ROLLRATE_P", ""), "ATC_RAT_RLL_I": ("MC_ROLLRATE_I", ""),
-    "ATC_RAT_RLL_D": ("MC_ROLLRATE_D", ""), "ATC_RAT_PIT_P": ("MC_PITCHRATE_P", ""),
-    "ATC_RAT_PIT_I": ("MC_PITCHRATE_I", ""), "ATC_RAT_PIT_D": ("MC_PITCHRATE_D", ""),
-    "ATC_RAT_YAW_P": ("MC_YAWRATE_P", ""), "ATC_RAT_YAW_I": ("MC_YAWRATE_I", ""),
-    "ATC_RAT_YAW_D": ("MC_YAWRATE_D", ""), "ATC_ANG_RLL_P": ("MC_ROLL_P", ""),
-    "ATC_ANG_PIT_P": ("MC_PITCH_P", ""), "ATC_ANG_YAW_P": ("MC_YAW_P", ""),
+    "ATC_RAT_RLL_P": ("MC_ROLLRATE_P", SAME), "ATC_RAT_RLL_I": ("MC_ROLLRATE_I", SAME),
+    "ATC_RAT_RLL_D": ("MC_ROLLRATE_D", SAME), "ATC_RAT_PIT_P": ("MC_PITCHRATE_P", SAME),
+    "ATC_RAT_PIT_I": ("MC_PITCHRATE_I", SAME), "ATC_RAT_PIT_D": ("MC_PITCHRATE_D", SAME),
+    "ATC_RAT_YAW_P": ("MC_YAWRATE_P", SAME), "ATC_RAT_YAW_I": ("MC_YAWRATE_I", SAME),
+    "ATC_RAT_YAW_D": ("MC_YAWRATE_D", SAME), "ATC_ANG_RLL_P": ("MC_ROLL_P", SAME),
+    "ATC_ANG_PIT_P": ("MC_PITCH_P", SAME), "ATC_ANG_YAW_P": ("MC_YAW_P", SAME),
 }
 
 # ArduCopter parameters the flight code has no counterpart of: (default, minimum, maximum, integer)
@@ -94,7 +95,7 @@ class WireParam:
 
 
 def _factor(registry_unit: str, ap_unit: str) -> float | None:
-    return UNIT_FACTORS.get((registry_unit, ap_unit))
+    return 1.0 if ap_unit == SAME else UNIT_FACTORS.get((registry_unit, ap_unit))
 
 
 def mapped_table() -> dict[str, tuple[str, object]]:

@@ -99,7 +99,8 @@ class Simulation(Commands, Waits):
 
     def start(self) -> None:
         self.sim_port, self.gcs_port, self.api_port = free_udp_port(), free_udp_port(), free_udp_port()
-        self.tcp_port = free_udp_port() if self.flavour == "ardupilot" else None  # a number free for UDP, in a range TCP rarely uses
+        # ardupilot: the TCP server, on a number free for UDP in a range TCP rarely uses
+        self.tcp_port = free_udp_port() if self.flavour == "ardupilot" else None
         truth_port = self.truth_stream.open(GCS_SYSID)
         self._run = VehicleRun(self, (self.sim_port, self.gcs_port, self.api_port), truth_port)
         self.spec = self._run.spec
