@@ -170,6 +170,16 @@ def test_identity_modes_streams_params_and_missions_over_tcp():
         assert last.command == M.MAV_CMD_NAV_WAYPOINT and abs(last.x - items[3][3] * 1e7) <= 40  # float32 degrees
         c.mav.mission_set_current_send(sim.sysid, 1, 2)
         assert c.recv("MISSION_CURRENT", lambda m: m.seq == 2).total == 3  # home not counted in the total
+
+        # a burst of 40 requests in one write, then silence: more than a frame's share (16), all answered
+        burst = bytearray()
+        for index in range(40):
+            burst += c.mav.param_request_read_encode(sim.sysid, 1, b"", index).pack(c.mav)
+            c.mav.seq = (c.mav.seq + 1) % 256
+        c.m.port.sendall(bytes(burst))
+        answered = set()
+        while len(answered) < 40:
+            answered.add(c.recv("PARAM_VALUE", lambda m: m.param_index < 40, timeout=5).param_index)
         c.m.close()
 
 

@@ -375,8 +375,8 @@ class GroundInterface:
 
     def poll(self, budget_s: float = SERVICE_BUDGET_S) -> None:
         """Handle what waits on every link, within the budget; read and drop the rest (counted in `dropped`)."""
-        if not self._readable.poll(0):
-            return
+        if not self._readable.poll(0) and not any(getattr(gl.udp, "waiting", None) for gl in self.links):
+            return  # nothing in the sockets, nor read and left for this call (TCP: beyond a call's share)
         blackout = self.in_blackout()
         end = time.perf_counter() + budget_s
         self._first_link = (self._first_link + 1) % len(self.links)  # who goes first takes turns
