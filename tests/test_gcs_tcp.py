@@ -54,4 +54,3 @@ def test_a_flooding_client_is_handled_a_share_at_a_time_and_its_stream_stays_who
         assert link.closed == [addr] and not link.clients
     finally:
         link.close()
-
