@@ -63,6 +63,15 @@ def check_udp_port_free(port: int, what: str, host: str = HOST) -> None:
                             "try --instance N)") from None
 
 
+def check_tcp_port_free(port: int, what: str, host: str = HOST) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            raise UserError(f"{what}: TCP port {port} on {host} is in use (is another quadsitl running? "
+                            "try --instance N)") from None
+
+
 @dataclass
 class VehicleSpec:
     """What one simulated vehicle is: the arguments its two processes get."""
