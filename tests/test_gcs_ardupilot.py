@@ -214,6 +214,27 @@ def test_the_pytest_fixture_flies_the_ardupilot_flavour(sim):
     assert sim.takeoff(6.0) == M.MAV_RESULT_DENIED  # ArduCopter takes off armed only
     assert sim.arm() == 0 and sim.takeoff(6.0) == 0
     sim.wait_altitude(6.0, tolerance=0.4, timeout=30)
+
+    # GUIDED position target (SET_POSITION_TARGET_LOCAL_NED, position only): flown to and held without a stream
+    position_only = 0b0000_1111_1111_1000  # ignore velocity, acceleration, yaw, yaw rate
+    here = sim.wait_message("LOCAL_POSITION_NED", timeout=5)
+    sim.mav.mav.set_position_target_local_ned_send(0, sim.sysid, 1, M.MAV_FRAME_LOCAL_NED, position_only,
+                                                   here.x + 12.0, here.y + 5.0, here.z, 0, 0, 0, 0, 0, 0, 0, 0)
+    sim.wait_until(lambda: sim.horizontal_distance(12.0, 5.0) < 1.0, 40, "the position target")
+    sim.sleep(4.0)  # past COM_OF_LOSS_T: a stream would have been lost by now; a GUIDED target is held
+    assert sim.horizontal_distance(12.0, 5.0) < 1.0 and sim.heartbeat().custom_mode == 4
+    # velocity targets: a stream (flown while it lasts, then the vehicle stops and holds, still in GUIDED)
+    velocity_only = 0b0000_1111_1100_0111
+    for _ in range(30):
+        sim.mav.mav.set_position_target_local_ned_send(0, sim.sysid, 1, M.MAV_FRAME_LOCAL_NED, velocity_only,
+                                                       0, 0, 0, 0.0, 2.0, 0, 0, 0, 0, 0, 0)
+        sim.sleep(0.1)
+    assert abs(sim.position.ve - 2.0) < 0.3 and abs(sim.position.vn) < 0.5
+    silence = time.monotonic()  # the stream's loss is judged in wall time (COM_OF_LOSS_T, 1 s), as PX4 does
+    sim.wait_until(lambda: time.monotonic() - silence > 1.5, 120, "1.5 s of wall time without setpoints")
+    sim.sleep(3.0)
+    assert math.hypot(sim.position.vn, sim.position.ve) < 0.3 and sim.heartbeat().custom_mode == 4
+
     assert sim.return_to_launch() == 0
     sim.wait_until(lambda: sim.height() > 14.5, 30, "the climb to RTL_ALT, 15 m")
     sim.wait_landed(timeout=90)
