@@ -3,13 +3,16 @@
 A ground station shows the vehicle at once, booting (MAV_STATE_BOOT), instead of nothing for as long as numba compiles.
 The herald sends from the links' own sockets and hands them over to the ground interface, with what a ground station sent meanwhile
 still waiting in them and the sequence number each link is at, so that the ground station sees one peer throughout
-and counts no lost packets.
+and counts no lost packets. A TCP server link (the ArduPilot flavour's) listens from the start: a client that connects
+while the autopilot prepares (DroneKit gives up after a few refused attempts) is greeted and handed over connected.
 """
 
 from __future__ import annotations
 
+import select
 import socket
 import threading
+import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -34,12 +37,25 @@ class Herald:
                 sock.close()
                 continue  # the ground interface will say why, when it binds
             self.targets[index] = (sock, url.address, codec(sysid, mavlink.MAV_COMP_ID_AUTOPILOT1))
+        self.tcp = {}  # link index → [listening socket, [(connection, client address)], codec]
+        for index, (_name, url, _local) in enumerate(links):
+            if url is not None and url.kind == "tcpin":
+                listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                try:
+                    listener.bind(url.address)
+                    listener.listen(4)
+                except OSError:
+                    listener.close()
+                    continue  # the ground interface will say why, when it binds
+                listener.setblocking(False)
+                self.tcp[index] = [listener, [], codec(sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)]
         self.sequences: dict = {}  # local address → the sequence number its link goes on from (after stop())
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="herald", daemon=True)
 
     def start(self) -> "Herald":
-        if self.targets:
+        if self.targets or self.tcp:
             self._thread.start()
         return self
 
@@ -48,18 +64,31 @@ class Herald:
                                                       mavlink.MAV_STATE_BOOT, 3)
         text = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO,
                                                   b"Preparing the flight software (compiling, once)")
-        first = True
+        first, next_beat = True, 0.0
         while not self._stop.is_set():
-            for sock, address, mav in self.targets.values():
-                for msg in (heartbeat, text) if first else (heartbeat,):
-                    data = msg.pack(mav)
-                    mav.seq = (mav.seq + 1) & 0xFF  # pack() leaves the numbering to its caller
-                    try:
-                        sock.sendto(data, address)
-                    except OSError:
-                        pass  # nobody listening yet: UDP
-            first = False
-            self._stop.wait(PERIOD_S)
+            if time.monotonic() >= next_beat:
+                next_beat = time.monotonic() + PERIOD_S
+                for sock, address, mav in self.targets.values():
+                    for msg in (heartbeat, text) if first else (heartbeat,):
+                        data = msg.pack(mav)
+                        mav.seq = (mav.seq + 1) & 0xFF  # pack() leaves the numbering to its caller
+                        try:
+                            sock.sendto(data, address)
+                        except OSError:
+                            pass  # nobody listening yet: UDP
+                for _listener, clients, mav in self.tcp.values():
+                    for conn, _addr in clients:
+                        _send_tcp(conn, mav, (heartbeat,))
+                first = False
+            for listener, clients, mav in self.tcp.values():  # clients connecting now: greeted at once
+                try:
+                    conn, addr = listener.accept()
+                except OSError:
+                    continue
+                conn.setblocking(False)
+                clients.append((conn, addr))
+                _send_tcp(conn, mav, (heartbeat, text))
+            self._stop.wait(0.05 if self.tcp else max(0.0, next_beat - time.monotonic()))
 
     def stop(self, links: list | None = None) -> None:
         """Stop sending. links (as given to __init__): each one the herald spoke on gets its socket in place of its
@@ -74,10 +103,31 @@ class Herald:
                 self.sequences[sock.getsockname()] = mav.seq
             else:
                 sock.close()
-        self.targets = {}
+        for index, (listener, clients, mav) in list(self.tcp.items()):
+            if links is not None:
+                name, url, _local = links[index]
+                links[index] = (name, url, (listener, clients))
+                self.sequences[listener.getsockname()] = mav.seq
+            else:
+                for conn, _addr in clients:
+                    conn.close()
+                listener.close()
+        self.targets, self.tcp = {}, {}
 
     def hand_over(self, links) -> None:
         """The ground links (UdpLinks) go on numbering where the herald's frames on their sockets left off."""
         for link in links:
             if link.local in self.sequences:
                 link.mav.seq = self.sequences[link.local]
+
+
+def _send_tcp(conn: socket.socket, mav, messages) -> None:
+    """Frames to a TCP client, each whole or not at all (a client not reading yet misses heartbeats, as on UDP)."""
+    for msg in messages:
+        data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        try:
+            if select.select((), (conn,), (), 0)[1]:
+                conn.sendall(data)
+        except OSError:
+            pass  # gone: the ground interface finds out when it reads

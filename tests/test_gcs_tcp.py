@@ -54,3 +54,42 @@ def test_a_flooding_client_is_handled_a_share_at_a_time_and_its_stream_stays_who
         assert link.closed == [addr] and not link.clients
     finally:
         link.close()
+
+
+def test_the_herald_listens_on_tcp_and_hands_its_clients_over():
+    """While the autopilot prepares, a TCP client is taken in and greeted (HEARTBEAT, ArduPilot, booting); the ground
+    link then goes on with the same connection, numbering on, and reads what the client sent meanwhile."""
+    from autopilot.herald import Herald
+    from quadsitl.mavlink import LinkUrl
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    links = [("tcp", LinkUrl("tcpin", ("127.0.0.1", port)), None)]
+    herald = Herald(links, 7, "ardupilot").start()
+    try:
+        client = socket.create_connection(("127.0.0.1", port), timeout=5)
+        parser = codec(250, 190)
+        greeting = []
+        while not greeting:
+            greeting = [m for m in parser.parse_buffer(client.recv(4096)) or [] if m.get_type() == "HEARTBEAT"]
+        hb = greeting[0]
+        assert (hb.get_srcSystem(), hb.autopilot, hb.system_status) == (7, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                                        M.MAV_STATE_BOOT)
+        client.sendall(_heartbeats(3))  # said while the autopilot prepares: waits in the socket
+    finally:
+        herald.stop(links)
+    link = TcpLink("tcp", 7, 1, local=links[0][2])
+    try:
+        herald.hand_over([link])
+        assert link.accepted == [client.getsockname()] and link.mav.seq == herald.sequences[link.local]
+        got = []
+        _until(lambda: got.extend(link.receive(16)) or len(got) >= 3)
+        assert [m.get_type() for m, _ in got] == ["HEARTBEAT"] * 3
+        link.send_bytes(link.pack(M.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)), client.getsockname())
+        later = []
+        while not any(m.get_type() == "HEARTBEAT" and m.system_status == 4 for m in later):
+            later += parser.parse_buffer(client.recv(4096)) or []
+        client.close()
+    finally:
+        link.close()

@@ -191,7 +191,7 @@ class GroundInterface:
             if url is not None and url.kind == "tcpin":  # a TCP server: every client that connects is a peer
                 from autopilot.gcs.tcp import TcpLink
 
-                udp, remote = TcpLink(name, self.sysid, 1, local=url.address), None
+                udp, remote = TcpLink(name, self.sysid, 1, local=local or url.address), None  # (or the herald's)
             elif url is not None and url.kind == "udpin":
                 udp = UdpLink(name, self.sysid, 1, local=url.address, learn_peer=False)
                 remote = None
@@ -383,11 +383,13 @@ class GroundInterface:
         for gl in self.links[self._first_link:] + self.links[:self._first_link]:
             if time.perf_counter() >= end:
                 break  # the rest waits for the next call
-            received = gl.udp.receive(MESSAGES_PER_FRAME)
             accepted, closed = getattr(gl.udp, "accepted", None), getattr(gl.udp, "closed", None)
-            while accepted:  # TCP clients connected now: peers before they speak
-                gl.heard(accepted.pop(), time.monotonic()).heartbeat = True
-            while closed:  # and gone: no more telemetry for them
+            if accepted is not None:  # TCP: clients connected now are peers before anything they sent is handled
+                gl.udp.accept()  # (so that what is said about it reaches them)
+                while accepted:
+                    gl.heard(accepted.pop(), time.monotonic()).heartbeat = True
+            received = gl.udp.receive(MESSAGES_PER_FRAME)
+            while closed:  # TCP clients gone: no more telemetry for them
                 gl.peers.pop(closed.pop(), None)
             for msg, addr in received:
                 if not blackout:

@@ -25,19 +25,15 @@ READ_BYTES = 1024  # per read: at most ~85 frames wait beyond a call's share
 
 
 class TcpLink:
-    def __init__(self, name: str, sysid: int, compid: int, *, local: Address, tap=None):
+    def __init__(self, name: str, sysid: int, compid: int, *, local, tap=None):
+        """local: the address to listen on, or (listening socket, [(connection, client)]) handed over by the herald,
+        with what its clients sent meanwhile still waiting in their sockets."""
         self.name = name
-        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self.listener.bind(local)
-        except OSError as exc:
-            self.listener.close()
-            if exc.errno == errno.EADDRINUSE:
-                raise UserError(f"{name}: TCP port {local[1]} on {local[0]} is in use (is another instance running? "
-                                "try --instance N or --tcp-port)") from None
-            raise UserError(f"{name}: cannot bind TCP {local[0]}:{local[1]} ({exc.strerror})") from None
-        self.listener.listen(4)
+        handed = []
+        if isinstance(local, tuple) and isinstance(local[0], socket.socket):
+            self.listener, handed = local
+        else:
+            self.listener = _listen(name, local)
         self.listener.setblocking(False)
         self.local = self.listener.getsockname()
         self.remote = None
@@ -54,6 +50,8 @@ class TcpLink:
         self.waiting: deque = deque()  # (message, client) read and not handled yet
         self._rest: dict[Address, bytes] = {}  # the end of a frame a client's socket did not take whole
         self._turn = 0
+        for conn, addr in handed:
+            self._adopt(conn, addr)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -103,7 +101,8 @@ class TcpLink:
         except OSError:
             self._drop(to)
 
-    def _accept(self) -> None:
+    def accept(self) -> None:
+        """Take in the clients connecting now (receive() does it too)."""
         while True:
             try:
                 conn, addr = self.listener.accept()
@@ -111,13 +110,16 @@ class TcpLink:
                 return
             except OSError:
                 return
-            conn.setblocking(False)
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self.clients[addr] = conn
-            self.sock.register(conn.fileno(), select.EPOLLIN)
-            self.accepted.append(addr)
-            while len(self.clients) > CLIENTS:
-                self._drop(next(iter(self.clients)))
+            self._adopt(conn, addr)
+
+    def _adopt(self, conn: socket.socket, addr: Address) -> None:
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.clients[addr] = conn
+        self.sock.register(conn.fileno(), select.EPOLLIN)
+        self.accepted.append(addr)
+        while len(self.clients) > CLIENTS:
+            self._drop(next(iter(self.clients)))
 
     def _drop(self, addr: Address) -> None:
         conn = self.clients.pop(addr, None)
@@ -135,7 +137,7 @@ class TcpLink:
         """At most max_datagrams messages, from every connection in turn, with their client. What a read brings
         beyond that waits here, and nothing more is read until it is handled: a client that sends faster than the
         budget fills its socket, and TCP slows it down (nothing of its stream is lost or queued without bound)."""
-        self._accept()
+        self.accept()
         limit = max_datagrams if max_datagrams is not None else 1 << 30
         clients = list(self.clients.items())
         if clients:  # who is read first takes turns
@@ -207,3 +209,18 @@ class TcpLink:
             self._drop(addr)
         self.sock.close()
         self.listener.close()
+
+
+def _listen(name: str, local: Address) -> socket.socket:
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        listener.bind(local)
+    except OSError as exc:
+        listener.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise UserError(f"{name}: TCP port {local[1]} on {local[0]} is in use (is another instance running? "
+                            "try --instance N or --tcp-port)") from None
+        raise UserError(f"{name}: cannot bind TCP {local[0]}:{local[1]} ({exc.strerror})") from None
+    listener.listen(4)
+    return listener
