@@ -1,31 +1,107 @@
-"""What the numba-compiled kernels share: `borrow`, which makes their array arguments free to pass around.
+"""How models are written once and compiled: `stage` functions, one `kernel` per process, and `borrow`.
+
+A model is a set of small `stage` functions named after the maths, on floats, tuples and flat arrays. Called from
+Python they are plain Python (no compiling, no dispatcher); called from a kernel they are compiled into it. A
+`kernel` is the one numba-compiled entry point that composes them (the plant's frame: sitl/step.py). With
+NUMBA_DISABLE_JIT=1 the kernel is plain Python too: the same source, run as the readable reference.
+
+numba's on-disk cache of a kernel is keyed on the kernel's own file only; a kernel that calls stage functions in other
+files would silently keep old code after one of them changed. `kernel` keys it on the file of every stage function
+and of every module it names (for their constants) as well.
 
 numba counts references to every array it passes: each call of a compiled helper, each view taken, adds an atomic
-increment and decrement on the array's owner (NRT_incref / NRT_decref). In the plant's RK4 loop, with its fifteen
-arrays per derivative, those were three quarters of the step's time (measured with perf). A kernel entry point
-borrows its arguments once: the views it passes on carry no owner, so the counting costs a null test. The caller
-holds the real arrays for the whole call, which is what makes the borrowing safe; a borrowed array must never be
-returned or stored.
+increment and decrement on the array's owner (NRT_incref / NRT_decref). In the plant's RK4 loop, with its many views
+per derivative, those were three quarters of the step's time (measured with perf). A kernel borrows its arguments
+once: the views it passes on carry no owner, so the counting costs a null test. The caller holds the real arrays for
+the whole call, which is what makes the borrowing safe; a borrowed array must never be returned or stored.
 """
 
 from __future__ import annotations
 
-from numba.core import cgutils
-from numba.extending import intrinsic
+import inspect
+import os
+from types import ModuleType
+
+import numba
+from numba.core import caching, cgutils, config
+from numba.extending import intrinsic, register_jitable
 from numba.np.arrayobj import make_array
 
+# error_model="numpy": a division by zero gives inf or nan instead of raising, so that no division carries a test and
+# a branch to raise. Every division in a model has a non-zero divisor by construction (the airframe loader rejects
+# non-physical values) or by an explicit guard.
+JIT_OPTIONS = {"error_model": "numpy"}
 
-@intrinsic
-def borrow(typingctx, array):
-    """The same array (data, shape, strides) without its owner: no reference counting on it or its views."""
+_STAGE_FILES: set[str] = set()  # the files of every stage function: what a kernel's cache depends on
 
-    def codegen(context, builder, signature, args):
-        source = make_array(signature.args[0])(context, builder, value=args[0])
-        view = make_array(signature.return_type)(context, builder)
-        view.meminfo = cgutils.get_null_value(view.meminfo.type)
-        view.parent = cgutils.get_null_value(view.parent.type)
-        for field in ("nitems", "itemsize", "data", "shape", "strides"):
-            setattr(view, field, getattr(source, field))
-        return view._getvalue()
 
-    return array(array), codegen
+def stage(fn=None, *, inline: bool = False):
+    """A model's stage function: plain Python when called from Python, compiled into the kernel that calls it.
+
+    numba compiles each stage function once, on its own, and optimises and emits machine code for it together with
+    everything it calls: each level of composition compiles its whole subtree again. Keep the levels few (cold
+    compile time); the leaves may be many. inline=True copies the function's body into its callers (numba's
+    inline="always"): for a large function on the hot path, which the compiler would otherwise call with all its
+    arguments copied."""
+
+    def wrap(fn):
+        _STAGE_FILES.add(os.path.abspath(inspect.getfile(fn)))
+        return register_jitable(inline="always" if inline else "never", **JIT_OPTIONS)(fn)
+
+    return wrap if fn is None else wrap(fn)
+
+
+def source_stamp(files) -> tuple:
+    """What a cached kernel is valid for: each file's modification time and size, as numba stamps its own file."""
+    stamps = []
+    for path in sorted(files):
+        st = os.stat(path)
+        stamps.append((path, st.st_mtime, st.st_size))
+    return tuple(stamps)
+
+
+def kernel(*modules: ModuleType):
+    """Decorator: the process's compiled entry point, cached on disk for as long as its own file, every stage
+    function's file and the files of `modules` (whose constants it reads) are unchanged."""
+
+    def wrap(fn):
+        dispatcher = numba.njit(cache=True, **JIT_OPTIONS)(fn)
+        if config.DISABLE_JIT:
+            return dispatcher
+        files = {os.path.abspath(inspect.getfile(fn)), *_STAGE_FILES, *(os.path.abspath(m.__file__) for m in modules)}
+        dispatcher._cache = _DependentCache(dispatcher.py_func, files)
+        return dispatcher
+
+    return wrap
+
+
+class _DependentCache(caching.FunctionCache):
+    """numba's function cache with the source stamp of several files instead of one."""
+
+    def __init__(self, py_func, files):
+        super().__init__(py_func)
+        self.files = frozenset(files)
+        self._cache_file = caching.IndexDataCacheFile(cache_path=self._cache_path,
+                                                      filename_base=self._impl.filename_base,
+                                                      source_stamp=source_stamp(self.files))
+
+
+if config.DISABLE_JIT:
+    def borrow(array):
+        """The array itself (nothing is counted in plain Python)."""
+        return array
+else:
+    @intrinsic
+    def borrow(typingctx, array):
+        """The same array (data, shape, strides) without its owner: no reference counting on it or its views."""
+
+        def codegen(context, builder, signature, args):
+            source = make_array(signature.args[0])(context, builder, value=args[0])
+            view = make_array(signature.return_type)(context, builder)
+            view.meminfo = cgutils.get_null_value(view.meminfo.type)
+            view.parent = cgutils.get_null_value(view.parent.type)
+            for field in ("nitems", "itemsize", "data", "shape", "strides"):
+                setattr(view, field, getattr(source, field))
+            return view._getvalue()
+
+        return array(array), codegen

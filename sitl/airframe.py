@@ -84,7 +84,10 @@ class Battery:
     avionics_current_A: float  # flight controller, radio, GPS: drawn whenever powered
 
     def open_circuit_voltage(self, soc: float) -> float:
-        return self.cells * float(np.interp(soc, self.soc_points, self.ocv_per_cell_V))
+        """Pack open-circuit voltage (V) at a state of charge (sitl.battery)."""
+        from sitl import battery
+
+        return battery.open_circuit_voltage(self.cells, soc, self.soc_points, self.ocv_per_cell_V)
 
 
 @dataclass(frozen=True)

@@ -6,26 +6,41 @@ over the last 2 % of capacity, so a pack run flat stops driving the motors inste
 
 from __future__ import annotations
 
-import numpy as np
-
-from sitl.airframe import Battery
+from quadsitl.compiled import stage
 
 FLAT_MARGIN = 0.02  # fraction of capacity over which the voltage of an empty pack falls to zero
 
 
-def state_of_charge(battery: Battery, charge_drawn_As: float) -> float:
+@stage
+def state_of_charge(initial_soc: float, capacity_As: float, charge_drawn_As: float) -> float:
     """Remaining charge as a fraction of capacity (may go slightly negative when run flat)."""
-    return battery.initial_soc - charge_drawn_As / (battery.capacity_Ah * 3600.0)
+    return initial_soc - charge_drawn_As / capacity_As
 
 
-def open_circuit_voltage(battery: Battery, soc: float) -> float:
-    """Pack open-circuit voltage (V) at a state of charge."""
+@stage
+def interpolate(x: float, xp, fp) -> float:
+    """np.interp for increasing xp: linear between the points, the end values outside them."""
+    last = len(xp) - 1
+    if x >= xp[last]:
+        return fp[last]
+    if x <= xp[0]:
+        return fp[0]
+    j = 1
+    while xp[j] < x:
+        j += 1
+    return fp[j - 1] + (x - xp[j - 1]) * (fp[j] - fp[j - 1]) / (xp[j] - xp[j - 1])
+
+
+@stage
+def open_circuit_voltage(cells: float, soc: float, soc_points, ocv_per_cell_V) -> float:
+    """Pack open-circuit voltage (V) at a state of charge, from the per-cell curve."""
     if soc >= 0.0:
-        return battery.cells * float(np.interp(soc, battery.soc_points, battery.ocv_per_cell_V))
-    empty = battery.cells * battery.ocv_per_cell_V[0]
-    return empty * max(0.0, 1.0 + soc / FLAT_MARGIN)
+        return cells * interpolate(soc, soc_points, ocv_per_cell_V)
+    return cells * ocv_per_cell_V[0] * max(0.0, 1.0 + soc / FLAT_MARGIN)
 
 
-def ideal_supply(voltage_V: float) -> Battery:
+def ideal_supply(voltage_V: float):
     """A stiff, bottomless voltage source (for bench tests of a motor at a fixed voltage)."""
+    from sitl.airframe import Battery
+
     return Battery(1, 1e9, 0.0, (0.0, 1.0), (voltage_V, voltage_V), 1.0, 0.0)

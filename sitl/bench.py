@@ -1,10 +1,9 @@
-"""Plant speed: µs per 1 kHz physics step and real-time factor, fast vs reference, with and without sensors.
+"""Plant speed: µs per 1 kHz physics step and real-time factor, with and without sensors.
 
 Measures the default airframe at 1 kHz, held in a hover at 20 m: the full model as the HIL server runs it
 (`us_per_step`: four physics steps per 250 Hz frame and the sensor frame that ends them, the IMU, magnetometer and
 barometer compiled into the same call, the GPS in Python), the compiled physics alone (electrics, battery, drag,
-ground; `us_per_step_physics`), its readable reference implementation, and a batch of vehicles stepped one after
-another in one process (physics only).
+ground; `us_per_step_physics`), and a batch of vehicles stepped one after another in one process (physics only).
 """
 
 from __future__ import annotations
@@ -45,7 +44,7 @@ def run(args: argparse.Namespace) -> dict:
     from quadsitl.errors import UserError
     from quadsitl.geodesy import DEFAULT_HOME
     from sitl.airframe import load_airframe
-    from sitl.sensors.fast import FastSensorSuite
+    from sitl.sensors import SensorSuite
     from sitl.vehicle import Plant
 
     if not args.seconds > 0:
@@ -55,8 +54,8 @@ def run(args: argparse.Namespace) -> dict:
     airframe = load_airframe("default")
     still = np.zeros(3)
 
-    def hovering_plant(backend: str) -> tuple[Plant, AltitudeHold]:
-        plant = Plant(airframe, backend=backend)
+    def hovering_plant() -> tuple[Plant, AltitudeHold]:
+        plant = Plant(airframe)
         plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -AltitudeHold.HEIGHT_M),
                                               rotor_speeds=np.full(4, 508.0)))
         plant.set_command(np.full(4, HOVER_DUTY))
@@ -76,15 +75,15 @@ def run(args: argparse.Namespace) -> dict:
         return (time.perf_counter() - t0) * 1e3
 
     # the compiled physics alone, its loop inside
-    physics_plant, physics_hold = hovering_plant("fast")
+    physics_plant, physics_hold = hovering_plant()
 
     def physics() -> None:
         physics_plant.step(AltitudeHold.EVERY_STEPS, still)
 
     # the full model frame by frame, as the HIL server runs it: four physics steps and the sensor frame that ends
     # them, in one compiled call
-    plant, hold = hovering_plant("fast")
-    sensors = FastSensorSuite(airframe.sensors, DEFAULT_HOME, np.random.default_rng(0))
+    plant, hold = hovering_plant()
+    sensors = SensorSuite(airframe.sensors, DEFAULT_HOME, np.random.default_rng(0))
     step_frame = sensors.frame_stepper(plant, 4)
     clock = [0]
     step_frame(still, clock[0])  # compile / warm up
@@ -107,13 +106,8 @@ def run(args: argparse.Namespace) -> dict:
     kernel_us, kernel_mean_us = statistics.median(physics_s), statistics.fmean(physics_s)
     frame_us, frame_mean_us = statistics.median(frame_s), statistics.fmean(frame_s)
 
-    # reference implementation, for the ratio
-    plant, hold = hovering_plant("reference")
-    reference_us = statistics.median(one_second(hold, lambda: plant.step(AltitudeHold.EVERY_STEPS, still))
-                                     for _ in range(2))
-
     # a batch of vehicles in one process
-    fleet = [hovering_plant("fast") for _ in range(args.batch)]
+    fleet = [hovering_plant() for _ in range(args.batch)]
     batch_seconds = max(int(args.seconds) // args.batch, 2)
     t0 = time.perf_counter()
     for _ in range(batch_seconds * 1000 // AltitudeHold.EVERY_STEPS):
@@ -129,12 +123,10 @@ def run(args: argparse.Namespace) -> dict:
         "us_per_step": frame_us,
         "realtime_factor": 1000.0 / frame_us,
         "us_per_step_mean": frame_mean_us,
-        # its parts: the compiled physics alone (electrics, battery, drag, ground), and its readable reference
+        # its part: the compiled physics alone (electrics, battery, drag, ground)
         "us_per_step_physics": kernel_us,
         "realtime_factor_physics": 1000.0 / kernel_us,
         "us_per_step_physics_mean": kernel_mean_us,
-        "us_per_step_physics_reference": reference_us,
-        "fast_vs_reference_speedup": reference_us / kernel_us,
         "batch_vehicles": args.batch,
         "batch_us_per_vehicle_step": batch_us,
         "batch_vehicle_steps_per_s": 1e6 / batch_us,

@@ -1,12 +1,8 @@
-"""The plant's physics step: ESC → motors → rotors → battery → environment → rigid body, integrated with RK4.
+"""The simulated vehicle: an airframe's model as arrays, its state, simulation time, and the step (sitl/step.py).
 
-`Plant` is what the HIL server, the validation scenarios and the benchmarks use. It holds the state and steps it with
-one of two implementations that compute the same equations:
-
-- ``reference`` (this file): readable, one call into each component of sitl/ per stage, numpy.
-- ``fast`` (sitl/fast.py): the same equations flattened into one numba-compiled loop, ≈0.3 µs per step.
-
-tests/test_fast_agrees.py holds them to the same trajectories.
+`Plant` is what the HIL server, the validation scenarios and the benchmarks use. It owns one float buffer with the
+model's constants and everything that changes (sitl.step.plant_views); x, y, u and the contact record are views into
+it, read and written in place.
 """
 
 from __future__ import annotations
@@ -16,12 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadsitl.rotations import quat_to_dcm
 from sitl import battery as batt
-from sitl import body, electrics, rotor
+from sitl import body, environment, step
 from sitl.airframe import Airframe, Battery
-from sitl.environment import LIFTOFF_CLEARANCE_M, MAX_PENETRATION_M, Environment, body_drag, ground_wrench
-from sitl.state import CONTACT_SIZE, POS, QUAT, RATE, VEL, Layout
+from sitl.environment import Environment
+from sitl.state import POS, QUAT, RATE, VEL, Layout
 
 DEFAULT_RATE_HZ = 1000.0
 IDEAL_SUPPLY_V = 11.1  # stands in for the battery of airframes that model no electrics (seed 000)
@@ -97,8 +92,9 @@ class PlantModel:
 
     def ground_depth(self, x: np.ndarray) -> float:
         """How far the lowest contact point is below the ground plane (m; negative when clear of it)."""
-        dcm = quat_to_dcm(x[QUAT] / np.linalg.norm(x[QUAT]))
-        return float(np.max(self.contacts @ dcm[2])) + x[2] - self.environment.ground_down_m
+        q = x[QUAT] / np.linalg.norm(x[QUAT])
+        return environment.ground_depth(float(x[2]), body.rotation_matrix(*q.tolist()), self.contacts.ravel(),
+                                        self.environment.ground_down_m)
 
     def resting_state(self, north: float = 0.0, east: float = 0.0, yaw: float = 0.0) -> np.ndarray:
         """Level on the ground plane, gear compressed by its static load."""
@@ -110,136 +106,46 @@ class PlantModel:
         down = self.environment.ground_down_m - lowest + deflection
         return self.initial_state((north, east, down), attitude=quat_from_euler(0.0, 0.0, yaw))
 
+    def constants(self) -> np.ndarray:
+        """The step's constants, flat, in sitl.step.Constants' order."""
+        a, env, bat = self.airframe, self.environment, self.battery
+        prop, motor, ground = a.propulsion, a.motor, a.ground
+        motor_values = ((motor.resistance_ohm, motor.back_emf_V_s_rad, motor.torque_constant_N_m_A,
+                         motor.viscous_friction_N_m_s_rad) if motor is not None else (0.0, 0.0, 0.0, 0.0))
+        p = np.array([
+            a.body.mass_kg, env.gravity_m_s2, *self.drag, *self.inertia.ravel(), *self.inertia_inv.ravel(),
+            prop.thrust_factor, prop.torque_factor, prop.rotor_inertia_kg_m2, prop.time_constant_s,
+            *motor_values,
+            bat.cells, bat.capacity_Ah * 3600.0, bat.internal_resistance_ohm, bat.initial_soc, bat.avionics_current_A,
+            float(self.electric), float(env.ground), env.ground_down_m, ground.stiffness_N_m, ground.damping_N_s_m,
+            ground.friction_coefficient, float(np.linalg.norm(self.contacts, axis=1).max())], dtype=float)
+        assert len(p) == step.N_CONSTANTS
+        return p
 
-class ReferenceStepper:
-    """The readable implementation: derivative from the components, classic RK4, then the step's constraints.
-
-    A stepper owns the state it steps: x, the rotor input u and the contact record (Plant reads and writes them in
-    place), and returns the outputs y at the new state.
-    """
-
-    def __init__(self, model: PlantModel, dt: float):
-        self.m, self.dt = model, dt
-        self.x = np.zeros(model.layout.state_size)
-        self.u = np.zeros(model.layout.rotors)
-        self.contact = np.zeros(CONTACT_SIZE)
-        a = model.airframe
-        self.mass = a.body.mass_kg
-        self.prop = a.propulsion
-        self.motor = a.motor
-        self.g = model.environment.gravity_m_s2
-        self.rotor_efficiency = np.ones(model.layout.rotors)  # faults scale a rotor's thrust and torque
-        self.battery_resistance = model.battery.internal_resistance_ohm
-
-    def set_battery_resistance(self, ohm: float) -> None:
-        self.battery_resistance = ohm
-
-    def derivative(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        m, lay, prop = self.m, self.m.layout, self.prop
-        position, velocity, q, omega_b = x[POS], x[VEL], x[QUAT], x[RATE]
-        omega = x[lay.rotor_speeds]
-        dcm = quat_to_dcm(q)
-
-        # battery open-circuit voltage, then ESC → motor electrics on the shared bus
-        soc = batt.state_of_charge(m.battery, x[lay.charge])
-        v_oc = batt.open_circuit_voltage(m.battery, soc)
-        r_b, i_av = self.battery_resistance, m.battery.avionics_current_A
-        eff = self.rotor_efficiency
-        if m.electric:
-            v_bus = electrics.bus_voltage(u, omega, self.motor, v_oc, r_b, i_av)
-            current = electrics.armature_current(u, omega, self.motor, v_bus)
-            omega_dot = electrics.speed_derivative(current, omega, self.motor, prop.torque_factor * eff,
-                                                   prop.rotor_inertia_kg_m2)
-            shaft_torque = self.motor.torque_constant_N_m_A * current
-            motor_voltage = u * v_bus
-            i_batt = i_av + float(u @ current)
-        else:  # speed/thrust modes: Ω follows its setpoint through a first-order lag; no motor electrics
-            omega_dot = (u - omega) / prop.time_constant_s if prop.time_constant_s > 0 else np.zeros_like(omega)
-            v_bus = max(v_oc - r_b * i_av, 0.0)
-            current = np.zeros_like(omega)
-            motor_voltage = np.zeros_like(omega)
-            shaft_torque = rotor.drag_torque(omega, prop.torque_factor) * eff
-            i_batt = i_av
-
-        # rotors (a damaged rotor gives `eff` of its thrust and drag torque)
-        thrusts = rotor.thrust(omega, prop.thrust_factor) * eff
-        force_b, moment_b = rotor.body_wrench(thrusts, rotor.drag_torque(omega, prop.torque_factor) * eff,
-                                              m.rotor_positions, m.spin_axes)
-        h_rotor = rotor.angular_momentum(omega, prop.rotor_inertia_kg_m2, m.spin_axes)
-        h_rotor_dot = rotor.angular_momentum(omega_dot, prop.rotor_inertia_kg_m2, m.spin_axes)
-
-        # environment: drag against the air, ground contact, gravity
-        force_b = force_b + body_drag(dcm.T @ (velocity - wind), m.drag)
-        force_w = np.zeros(3)
-        if m.environment.ground:
-            g = m.airframe.ground
-            force_w, moment_g = ground_wrench(position, velocity, dcm, omega_b, m.contacts, g.stiffness_N_m,
-                                              g.damping_N_s_m, g.friction_coefficient, m.environment.ground_down_m)
-            moment_b = moment_b + moment_g
-
-        # rigid body
-        gravity = np.array([0.0, 0.0, self.g])
-        accel = (dcm @ force_b + force_w) / self.mass + gravity
-        omega_b_dot = body.angular_acceleration(m.inertia, m.inertia_inv, omega_b, moment_b, h_rotor, h_rotor_dot)
-
-        xdot = np.concatenate([velocity, accel, body.quaternion_derivative(q, omega_b), omega_b_dot, omega_dot,
-                               [i_batt]])
-        y = np.concatenate([dcm.T @ (accel - gravity), accel, [v_bus, i_batt, soc], motor_voltage, current,
-                            thrusts, shaft_torque])
-        return xdot, y
-
-    def advance(self, wind: np.ndarray, n_steps: int, t0: float) -> np.ndarray:
-        """Advance x in place by n_steps of RK4 with u and wind held; return the outputs at the final state."""
-        dt, x, u, contact = self.dt, self.x, self.u, self.contact
-        for k in range(n_steps):
-            if not self.m.electric and self.prop.time_constant_s == 0:
-                x[self.m.layout.rotor_speeds] = u
-            sink_rate = x[5]  # a touchdown is recorded with the speed the step started with
-            k1, _ = self.derivative(x, u, wind)
-            k2, _ = self.derivative(x + 0.5 * dt * k1, u, wind)
-            k3, _ = self.derivative(x + 0.5 * dt * k2, u, wind)
-            k4, _ = self.derivative(x + dt * k3, u, wind)
-            x += dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            self.constrain(x, contact, t0 + (k + 1) * dt, sink_rate)
-        return self.derivative(x, u, wind)[1]
-
-    def constrain(self, x: np.ndarray, contact: np.ndarray, t: float, sink_rate: float) -> None:
-        """After a step: unit quaternion, non-negative rotor speeds, ground never passed through, touchdowns."""
-        x[QUAT] /= np.linalg.norm(x[QUAT])
-        speeds = x[self.m.layout.rotor_speeds]
-        np.maximum(speeds, 0.0, out=speeds)
-        if not self.m.environment.ground:
-            return
-        depth = self.m.ground_depth(x)
-        if depth > MAX_PENETRATION_M:
-            x[2] -= depth - MAX_PENETRATION_M
-            x[5] = min(x[5], 0.0)
-        if contact[0] == 0.0 and depth > 0.0:  # touchdown
-            contact[:] = (1.0, sink_rate, contact[2] + 1, max(contact[3], sink_rate), t)
-        elif contact[0] == 1.0 and depth < -LIFTOFF_CLEARANCE_M:  # lift-off
-            contact[0] = 0.0
+    def buffer(self, dt: float) -> np.ndarray:
+        """The plant's one array (sitl.step.plant_views): counts and dt, the constants, the geometry and battery
+        curve, then zeros for what changes."""
+        n, bat = self.layout.rotors, self.battery
+        parts = [np.array([n, len(self.contacts), len(bat.soc_points), dt], dtype=float), self.constants(),
+                 self.rotor_positions.ravel(), self.spin_axes.ravel(), np.ones(n), self.contacts.ravel(),
+                 np.array(bat.soc_points, dtype=float), np.array(bat.ocv_per_cell_V, dtype=float),
+                 np.zeros(step.state_sizes(n)[2])]
+        return np.concatenate(parts)
 
 
 class Plant:
-    """A simulated vehicle: state, simulation time and the step, with the reference or the fast implementation."""
+    """A simulated vehicle: state, simulation time and the step."""
 
-    def __init__(self, airframe: Airframe, environment: Environment = Environment(), rate_hz: float = DEFAULT_RATE_HZ,
-                 backend: str = "fast"):
+    def __init__(self, airframe: Airframe, environment: Environment = Environment(), rate_hz: float = DEFAULT_RATE_HZ):
         if rate_hz <= 0 or not math.isfinite(rate_hz):
             raise ValueError(f"physics rate must be a positive number of Hz, got {rate_hz}")
         self.model = PlantModel.build(airframe, environment)
         self.dt = 1.0 / rate_hz
-        self.backend = backend
-        if backend == "fast":
-            from sitl.fast import FastStepper
-
-            self._stepper = FastStepper(self.model, self.dt)
-        elif backend == "reference":
-            self._stepper = ReferenceStepper(self.model, self.dt)
-        else:
-            raise ValueError(f"backend must be 'fast' or 'reference', got {backend!r}")
-        # the stepper's own arrays, changed in place from here on
-        self.x, self.contact, self._rotor_input = self._stepper.x, self._stepper.contact, self._stepper.u
+        self.buffer = self.model.buffer(self.dt)
+        # views into the buffer, changed in place from here on; faults scale a rotor's thrust and torque
+        (_, self._constants, _, _, self._rotor_efficiency, _, _, _, self.x, self._rotor_input, self.contact, self.y,
+         _) = step.plant_views(self.buffer)
+        self.steps = 0
         self.reset(self.model.resting_state() if environment.ground else self.model.initial_state())
 
     @property
@@ -256,7 +162,7 @@ class Plant:
         self.contact[:] = 0.0
         # starting on the ground is resting there, not a touchdown
         self.contact[0] = 1.0 if self.model.environment.ground and self.model.ground_depth(self.x) > 0 else 0.0
-        self.y = self._stepper.advance(np.zeros(3), 0, 0.0)
+        self.step(0)
 
     def set_command(self, command: np.ndarray) -> None:
         """Normalised actuator commands 0..1 (per rotor, airframe order), held until the next call."""
@@ -278,36 +184,19 @@ class Plant:
 
     def fail_rotor(self, index: int, efficiency: float) -> None:
         """From now on rotor `index` (0-based) gives `efficiency` (0..1) of its thrust and torque."""
-        self._stepper.rotor_efficiency[index] = efficiency
+        self._rotor_efficiency[index] = efficiency
 
     def age_battery(self, extra_resistance_ohm: float = 0.0, capacity_loss: float = 0.0) -> None:
         """The pack sags at once: more internal resistance, and a share of its capacity gone."""
-        battery = self.model.battery
-        self._stepper.set_battery_resistance(self._stepper.battery_resistance + extra_resistance_ohm)
-        self.x[self.layout.charge] += capacity_loss * battery.capacity_Ah * 3600.0
+        self._constants[step.R_BATT] += extra_resistance_ohm
+        self.x[self.layout.charge] += capacity_loss * self.model.battery.capacity_Ah * 3600.0
 
     def step(self, n_steps: int = 1, wind_ned: np.ndarray | None = None) -> None:
-        """Advance n_steps physics steps with the current command and wind held. x changes in place; y is the
-        outputs at the new state (the fast backend rewrites one array: copy it to keep it)."""
-        wind = np.zeros(3) if wind_ned is None else np.asarray(wind_ned, dtype=float)
-        self.y = self._stepper.advance(wind, n_steps, self.time_s)
+        """Advance n_steps physics steps with the current command and wind held. x changes in place; so does y, the
+        outputs at the new state (copy them to keep them)."""
+        wind = _STILL_AIR if wind_ned is None else np.asarray(wind_ned, dtype=float)
+        step.frame(self.buffer, wind, n_steps, self.steps * self.dt, _NO_SENSORS, 0)
         self.steps += n_steps
-
-    def sensing_stepper(self, n_steps: int, sensor_buffer: np.ndarray):
-        """For FastSensorSuite.frame_stepper (the fast backend): a function (wind_ned, time_us) → flags that does
-        step(n_steps, wind_ned) and then the compiled sensor suite's sample of the new state at time_us into its
-        buffer, in one compiled call (sitl.fast.advance_and_sense; its flags: sitl.sensors.fast.sense). Made once,
-        called once a frame: what it needs is bound here, not looked up per call."""
-        from sitl.fast import advance_and_sense
-
-        buffer, dt = self._stepper.buffer, self.dt
-
-        def step_and_sense(wind_ned: np.ndarray, time_us: int) -> int:
-            flags = advance_and_sense(buffer, wind_ned, n_steps, self.steps * dt, sensor_buffer, time_us)
-            self.steps += n_steps
-            return flags
-
-        return step_and_sense
 
     # --- readable views of the state and outputs -------------------------------------------------------------
     @property
@@ -382,3 +271,6 @@ class Plant:
     def max_touchdown_speed(self) -> float:
         return float(self.contact[3])
 
+
+_STILL_AIR = np.zeros(3)
+_NO_SENSORS = np.zeros(0)  # step.frame without the sensor suite

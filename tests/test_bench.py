@@ -13,7 +13,7 @@ def test_bench_plant_writes_its_figures(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     figures = json.loads(out.read_text())
     for key in ("us_per_step", "realtime_factor", "us_per_step_physics", "realtime_factor_physics",
-                "us_per_step_physics_reference", "batch_us_per_vehicle_step"):
+                "batch_us_per_vehicle_step"):
         assert figures[key] > 0, key
         assert key in proc.stdout, key
     assert abs(figures["realtime_factor"] * figures["us_per_step"] - 1000.0) < 1e-6

@@ -70,7 +70,7 @@ def test_bias_walk_and_mag_baro_noise_have_the_stated_densities():
     biases, mag, baro = [], [], []
     for k in range(20_000):  # 80 s
         frame = s.sample(_truth(k * 4000))
-        biases.append(s.imu.accel_bias.value + s.imu.gyro_bias.value)
+        biases.append([*s.accel_bias, *s.gyro_bias])
         if frame.fields_updated & MAG_BITS == MAG_BITS:
             mag.append(frame.mag)
         if frame.fields_updated & BARO_BITS == BARO_BITS:

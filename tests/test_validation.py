@@ -11,7 +11,7 @@ from tools.validation.scenarios import SCENARIOS
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.__name__)
 def test_scenario_rows_pass(scenario):
-    rows, _ = scenario("fast")
+    rows, _ = scenario()
     failed = [f"{r.quantity}: seed {r.seed:.6g}, sim {r.sim:.6g}, tol {r.tolerance:.3g}" for r in rows if not r.passed]
     assert rows and not failed, failed
 

@@ -1,6 +1,7 @@
 """`quadsitl bench ...`: benchmarks that print figures. Speed goals live here, never in timed tests.
 
-Figures are compared as ratios within one run (e.g. fast vs reference physics), since these machines are shared.
+Figures are compared as ratios within one run (e.g. this tree against another, alternately), since these machines
+are shared.
 """
 
 from __future__ import annotations

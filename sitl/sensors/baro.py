@@ -8,10 +8,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from quadsitl import atmosphere
-from sitl.sensors.base import DriftingBias, normal_blocks, white_sigma
+from quadsitl.compiled import stage
+from sitl.sensors.base import bias_walk, reading
+
+NOISE_WIDTH = 3  # standard normals per sample: pressure walk, pressure white, temperature white
+
+# the shared core's atmosphere, compiled where a kernel calls it (plain Python everywhere else)
+for _f in (atmosphere.temperature_K, atmosphere.pressure_Pa, atmosphere.altitude_from_pressure_m):
+    stage(_f)
 
 
 @dataclass(frozen=True)
@@ -23,20 +28,12 @@ class BaroConfig:
     temperature_noise_density: float = 0.014  # °C/√Hz
 
 
-class Baro:
-    def __init__(self, config: BaroConfig, rng: np.random.Generator | None):
-        self.c = config
-        self.bias = DriftingBias.draw(rng, 1, config.pressure_turn_on_bias, config.pressure_random_walk)
-        self.pressure_sigma = white_sigma(config.pressure_noise_density, config.rate_Hz)
-        self.temperature_sigma = white_sigma(config.temperature_noise_density, config.rate_Hz)
-        self.noise = normal_blocks(rng, 3)  # per sample: pressure walk, pressure white, temperature white
-
-    def sample(self, alt_msl_m: float, dt: float) -> tuple[float, float, float]:
-        """(pressure Pa, pressure altitude m, temperature °C)."""
-        pressure = atmosphere.pressure_Pa(alt_msl_m)
-        temperature = atmosphere.temperature_K(alt_msl_m) - 273.15
-        if self.noise is not None:
-            n = self.noise.next()
-            pressure += self.bias.step(n[0:1], dt)[0] + self.pressure_sigma * n[1]
-            temperature += self.temperature_sigma * n[2]
-        return pressure, atmosphere.altitude_from_pressure_m(pressure), temperature
+@stage
+def sample(alt_msl_m, dt, bias, walk, pressure_sigma, temperature_sigma, noise, out):
+    """(pressure Pa, pressure altitude m, temperature °C) at an altitude (m above MSL), dt s after the last sample,
+    into out[0:3]; the pressure bias (1) walks in place; noise: this sample's NOISE_WIDTH standard normals."""
+    bias[0] = bias_walk(bias[0], walk, dt, noise[0])
+    pressure = reading(atmosphere.pressure_Pa(alt_msl_m), bias[0], pressure_sigma, noise[1])
+    out[0] = pressure
+    out[1] = atmosphere.altitude_from_pressure_m(pressure)
+    out[2] = reading(atmosphere.temperature_K(alt_msl_m) - 273.15, 0.0, temperature_sigma, noise[2])

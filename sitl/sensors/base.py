@@ -1,12 +1,13 @@
-"""What every sensor shares: a rate, a schedule in simulation time, and a bias that drifts."""
+"""What every sensor shares: a rate, a schedule in simulation time, a bias that drifts, white noise."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 
 import numpy as np
 
+from quadsitl.compiled import stage
 from quadsitl.errors import UserError
 
 
@@ -25,8 +26,17 @@ def config_from_table(cls, table: dict, where: str):
     return config
 
 
+@stage
+def next_due(next_us, period_us, time_us):
+    """A schedule at a fixed rate in simulation time: when it fires next, after a call at time_us µs (next_us itself
+    if it is not due yet). Whole periods are skipped if the caller is slower than the sensor: the phase is kept."""
+    if time_us < next_us:
+        return next_us
+    return next_us + period_us * max(1, (time_us - next_us) // period_us + 1)
+
+
 class Schedule:
-    """Fires at a fixed rate in simulation time, never drifting with the caller's frame rate."""
+    """Fires at a fixed rate in simulation time, never drifting with the caller's frame rate (next_due)."""
 
     def __init__(self, rate_hz: float):
         self.period_us = int(round(1e6 / rate_hz))
@@ -35,16 +45,39 @@ class Schedule:
     def due(self, time_us: int) -> bool:
         if time_us < self.next_us:
             return False
-        # skip whole periods if the caller is slower than the sensor, keep the phase
-        self.next_us += self.period_us * max(1, (time_us - self.next_us) // self.period_us + 1)
+        self.next_us = next_due(self.next_us, self.period_us, time_us)
         return True
+
+
+@stage
+def bias_walk(bias: float, walk: float, dt: float, normal: float) -> float:
+    """A bias after a random walk of dt s: a step N(0, walk²·dt) (walk in unit/s/√Hz) from one standard normal."""
+    if walk > 0.0 and dt > 0.0:
+        return bias + walk * math.sqrt(dt) * normal
+    return bias
+
+
+@stage
+def reading(truth: float, bias: float, sigma: float, normal: float) -> float:
+    """A measurement: the true value, the bias and white noise of σ sigma from one standard normal."""
+    return truth + bias + sigma * normal
+
+
+def white_sigma(density: float, rate_hz: float) -> float:
+    """σ of one sample of white noise with the given density (unit/√Hz) at a sample rate."""
+    return density * math.sqrt(rate_hz)
+
+
+def turn_on_bias(rng: np.random.Generator | None, size: int, sigma: float) -> list[float]:
+    """A bias drawn at power-on, N(0, σ²) per axis; zeros without noise."""
+    return rng.normal(0.0, sigma, size).tolist() if rng is not None and sigma > 0 else [0.0] * size
 
 
 class NormalBlocks:
     """Standard normal numbers from one generator, drawn `block` samples at a time, `width` numbers per sample.
 
-    One numpy call per block instead of several per sample (they cost ~1 µs each at 250 Hz). Every sample takes its
-    `width` numbers whether or not each noise term is on, so the stream, and every reading, depends on the seed alone.
+    One numpy call per block instead of several per sample (they cost ~1 µs each). Every sample takes its `width`
+    numbers whether or not each noise term is on, so the stream, and every reading, depends on the seed alone.
     """
 
     def __init__(self, rng: np.random.Generator, width: int, block: int = 256):
@@ -65,28 +98,3 @@ class NormalBlocks:
 def normal_blocks(rng: np.random.Generator | None, width: int) -> NormalBlocks | None:
     """A sensor's noise source; None when the sensor is noise-free."""
     return NormalBlocks(rng, width) if rng is not None else None
-
-
-@dataclass
-class DriftingBias:
-    """A bias with a turn-on offset and a random walk, per axis, in the sensor's unit."""
-
-    value: list[float]
-    walk: float  # unit/s/√Hz
-
-    @classmethod
-    def draw(cls, rng: np.random.Generator | None, size: int, turn_on: float, walk: float) -> "DriftingBias":
-        start = rng.normal(0.0, turn_on, size).tolist() if rng is not None and turn_on > 0 else [0.0] * size
-        return cls(start, walk if rng is not None else 0.0)
-
-    def step(self, normals: list[float], dt: float) -> list[float]:
-        """Walk for dt seconds, N(0, walk²·dt) per axis from one standard normal each; returns the bias."""
-        if self.walk > 0 and dt > 0:
-            k = self.walk * math.sqrt(dt)
-            self.value = [v + k * n for v, n in zip(self.value, normals)]
-        return self.value
-
-
-def white_sigma(density: float, rate_hz: float) -> float:
-    """σ of one sample of white noise with the given density (unit/√Hz) at a sample rate."""
-    return density * math.sqrt(rate_hz)

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
+from quadsitl.compiled import stage
+from sitl.sensors.base import bias_walk, reading
 
-from sitl.sensors.base import DriftingBias, normal_blocks, white_sigma
-
-Vector = tuple[float, float, float]
+NOISE_WIDTH = 12  # standard normals per sample: accel walk, accel white, gyro walk, gyro white (3 each)
 
 
 @dataclass(frozen=True)
@@ -27,23 +26,14 @@ class ImuConfig:
     accel_turn_on_bias: float = 0.05  # m/s²
 
 
-class Imu:
-    def __init__(self, config: ImuConfig, rng: np.random.Generator | None):
-        self.c = config
-        self.gyro_bias = DriftingBias.draw(rng, 3, config.gyro_turn_on_bias, config.gyro_random_walk)
-        self.accel_bias = DriftingBias.draw(rng, 3, config.accel_turn_on_bias, config.accel_random_walk)
-        self.accel_sigma = white_sigma(config.accel_noise_density, config.rate_Hz)
-        self.gyro_sigma = white_sigma(config.gyro_noise_density, config.rate_Hz)
-        self.noise = normal_blocks(rng, 12)  # per sample: accel walk, accel white, gyro walk, gyro white (3 each)
-
-    def sample(self, specific_force: Vector, body_rates: Vector, dt: float) -> tuple[Vector, Vector]:
-        """(accelerometer m/s², gyroscope rad/s) for the true specific force and body rates (FRD), dt s after the last."""
-        fx, fy, fz = specific_force
-        wx, wy, wz = body_rates
-        if self.noise is None:
-            return (fx, fy, fz), (wx, wy, wz)
-        n = self.noise.next()
-        ba, bg = self.accel_bias.step(n[0:3], dt), self.gyro_bias.step(n[6:9], dt)
-        sa, sg = self.accel_sigma, self.gyro_sigma
-        return ((fx + ba[0] + sa * n[3], fy + ba[1] + sa * n[4], fz + ba[2] + sa * n[5]),
-                (wx + bg[0] + sg * n[9], wy + bg[1] + sg * n[10], wz + bg[2] + sg * n[11]))
+@stage
+def sample(specific_force, body_rates, dt, accel_bias, gyro_bias, accel_walk, gyro_walk, accel_sigma, gyro_sigma,
+           noise, out):
+    """Accelerometer (m/s²) and gyroscope (rad/s) for the true specific force and body rates (FRD 3-tuples), dt s
+    after the last sample, into out[0:6]. The biases (3 each) walk in place; noise: this sample's NOISE_WIDTH
+    standard normals."""
+    for a in range(3):
+        accel_bias[a] = bias_walk(accel_bias[a], accel_walk, dt, noise[a])
+        gyro_bias[a] = bias_walk(gyro_bias[a], gyro_walk, dt, noise[6 + a])
+        out[a] = reading(specific_force[a], accel_bias[a], accel_sigma, noise[3 + a])
+        out[3 + a] = reading(body_rates[a], gyro_bias[a], gyro_sigma, noise[9 + a])

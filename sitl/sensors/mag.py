@@ -7,11 +7,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
+from quadsitl.compiled import stage
+from sitl.body import rotate_back, rotation_matrix
+from sitl.sensors.base import bias_walk, reading
 
-from sitl.sensors.base import DriftingBias, normal_blocks, white_sigma
-
-Vector = tuple[float, float, float]
+NOISE_WIDTH = 6  # standard normals per sample: walk, white (3 each)
 
 
 @dataclass(frozen=True)
@@ -22,29 +22,17 @@ class MagConfig:
     turn_on_bias: float = 0.002  # gauss (residual after calibration)
 
 
-def ned_to_body(q: tuple[float, float, float, float], v: Vector) -> Vector:
-    """R(q)ᵀ·v: a NED vector in the body axes of attitude q = (w, x, y, z) (quadsitl.rotations' convention)."""
-    w, x, y, z = q
-    vn, ve, vd = v
-    # the columns of R(q) (quadsitl.rotations.quat_to_dcm) are the body axes in NED
-    return ((1 - 2 * (y * y + z * z)) * vn + 2 * (x * y + w * z) * ve + 2 * (x * z - w * y) * vd,
-            2 * (x * y - w * z) * vn + (1 - 2 * (x * x + z * z)) * ve + 2 * (y * z + w * x) * vd,
-            2 * (x * z + w * y) * vn + 2 * (y * z - w * x) * ve + (1 - 2 * (x * x + y * y)) * vd)
+@stage
+def body_field(attitude, field_ned):
+    """R(q)ᵀ·B: the field (NED 3-tuple) in the body axes of attitude q = (w, x, y, z)."""
+    return rotate_back(rotation_matrix(attitude[0], attitude[1], attitude[2], attitude[3]), field_ned)
 
 
-class Mag:
-    def __init__(self, config: MagConfig, rng: np.random.Generator | None, field_ned: np.ndarray):
-        self.c = config
-        self.field_ned = tuple(float(v) for v in field_ned)
-        self.bias = DriftingBias.draw(rng, 3, config.turn_on_bias, config.random_walk)
-        self.sigma = white_sigma(config.noise_density, config.rate_Hz)
-        self.noise = normal_blocks(rng, 6)  # per sample: walk, white (3 each)
-
-    def sample(self, attitude: tuple[float, float, float, float], dt: float) -> Vector:
-        """The field (gauss, FRD) at attitude (w, x, y, z), dt s after the last sample."""
-        mx, my, mz = ned_to_body(attitude, self.field_ned)
-        if self.noise is None:
-            return mx, my, mz
-        n = self.noise.next()
-        b, s = self.bias.step(n[0:3], dt), self.sigma
-        return mx + b[0] + s * n[3], my + b[1] + s * n[4], mz + b[2] + s * n[5]
+@stage
+def sample(attitude, field_ned, dt, bias, walk, sigma, noise, out):
+    """The field (gauss, FRD) at attitude (w, x, y, z), dt s after the last sample, into out[0:3]; the bias (3)
+    walks in place; noise: this sample's NOISE_WIDTH standard normals."""
+    field = body_field(attitude, field_ned)
+    for a in range(3):
+        bias[a] = bias_walk(bias[a], walk, dt, noise[a])
+        out[a] = reading(field[a], bias[a], sigma, noise[3 + a])

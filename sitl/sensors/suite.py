@@ -1,4 +1,13 @@
-"""All of a vehicle's sensors, sampled together once per HIL frame, each at its own rate."""
+"""All of a vehicle's sensors, sampled together once per HIL frame, each at its own rate.
+
+The IMU, magnetometer and barometer (250 Hz and below) are stage functions (imu.py, mag.py, baro.py) that `sense`
+composes; the plant process runs it inside its one compiled call (sitl.step.frame), right after the physics steps.
+The GPS (10 Hz, with its latency queue) is Python (gps.py), sampled when `sense` says it is due.
+
+The suite's state is one float array (see `sensor_views`): biases, held readings, schedules, constants, the readings
+out, and blocks of standard normal numbers that each sensor's own generator fills BLOCK samples at a time (one numpy
+call per block, not several per sample); `sense` returns which columns it used up.
+"""
 
 from __future__ import annotations
 
@@ -6,16 +15,96 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from quadsitl.compiled import stage
+from quadsitl.errors import UserError
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import field_ned_gauss
-from sitl.sensors.base import Schedule, config_from_table
-from sitl.sensors.baro import Baro, BaroConfig
+from sitl.sensors import baro, imu, mag
+from sitl.sensors.base import config_from_table, next_due, normal_blocks, turn_on_bias, white_sigma
+from sitl.sensors.baro import BaroConfig
 from sitl.sensors.gps import Gps, GpsConfig, GpsSample
-from sitl.sensors.imu import Imu, ImuConfig
-from sitl.sensors.mag import Mag, MagConfig
+from sitl.sensors.imu import ImuConfig
+from sitl.sensors.mag import MagConfig
 
 # HIL_SENSOR.fields_updated bits (PX4 SimulatorMavlink.hpp): each group must be set whole
 ACCEL_BITS, GYRO_BITS, MAG_BITS, BARO_BITS = 0x7, 0x38, 0x1C0, 0x1A00
+
+BLOCK = 256  # noise samples drawn per refill
+IMU_COL, MAG_COL, BARO_COL = 0, imu.NOISE_WIDTH, imu.NOISE_WIDTH + mag.NOISE_WIDTH  # each sensor's first column
+N_COLS = BARO_COL + baro.NOISE_WIDTH
+N_OUT = 13  # SensorFrame.readings: accel 3, gyro 3, mag 3, pressure, pressure altitude, temperature, fields_updated
+GPS_DUE = 8  # sense's flag: the GPS (Python) samples this frame; 1, 2, 4: the IMU's, mag's, baro's noise used up
+
+# the state: biases, held readings, last sample times (µs), next due times (µs)
+(ACCEL_BIAS, GYRO_BIAS, MAG_BIAS, BARO_BIAS, HELD_MAG, HELD_BARO, LAST_IMU, LAST_MAG, LAST_BARO, NEXT_MAG, NEXT_BARO,
+ NEXT_GPS, N_STATE) = (0, 3, 6, 9, 10, 13, 16, 17, 18, 19, 20, 21, 22)
+# the constants: walks, sigmas, the field at home (gauss, NED), home altitude (m MSL), periods (µs)
+(ACCEL_WALK, GYRO_WALK, MAG_WALK, BARO_WALK, ACCEL_SIGMA, GYRO_SIGMA, MAG_SIGMA, P_SIGMA, T_SIGMA, FIELD, HOME_ALT,
+ MAG_PERIOD, BARO_PERIOD, GPS_PERIOD, N_CONST) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 13, 14, 15, 16)
+BUFFER_SIZE = N_STATE + N_CONST + 3 + N_OUT + BLOCK * N_COLS
+
+
+@stage
+def sensor_views(buf):
+    """The suite's buffer as views: (state, constants, noise rows used per sensor (counts as floats), readings out,
+    noise blocks BLOCK×N_COLS flat, row after row)."""
+    at = N_STATE + N_CONST
+    return (buf[0:N_STATE], buf[N_STATE:at], buf[at:at + 3], buf[at + 3:at + 3 + N_OUT],
+            buf[at + 3 + N_OUT:at + 3 + N_OUT + BLOCK * N_COLS])
+
+
+@stage
+def take_noise(rows, which, blocks, first_col, width):
+    """The next sample's `width` standard normals of a sensor's columns (a view), and whether its block is used up."""
+    i = int(rows[which])
+    rows[which] = i + 1
+    at = i * N_COLS + first_col
+    return blocks[at:at + width], i + 1 == BLOCK
+
+
+@stage
+def sense(t, x, y, buf):
+    """One frame at t µs of the plant's state x and outputs y (sitl/state.py): the IMU, and the magnetometer and
+    barometer when due, into the readings out; returns flags: the noise columns to refill before the next call (1 IMU,
+    2 mag, 4 baro) and GPS_DUE."""
+    st, c, rows, out, blocks = sensor_views(buf)
+    refill = 0
+    dt = (t - st[LAST_IMU]) * 1e-6
+    st[LAST_IMU] = t
+    noise, used_up = take_noise(rows, 0, blocks, IMU_COL, imu.NOISE_WIDTH)
+    imu.sample((y[0], y[1], y[2]), (x[10], x[11], x[12]), dt, st[ACCEL_BIAS:ACCEL_BIAS + 3],
+               st[GYRO_BIAS:GYRO_BIAS + 3], c[ACCEL_WALK], c[GYRO_WALK], c[ACCEL_SIGMA], c[GYRO_SIGMA], noise, out[0:6])
+    refill |= 1 if used_up else 0
+    fields = ACCEL_BITS | GYRO_BITS
+    due = next_due(st[NEXT_MAG], c[MAG_PERIOD], t)
+    if due != st[NEXT_MAG]:
+        st[NEXT_MAG] = due
+        dt = (t - st[LAST_MAG]) * 1e-6
+        st[LAST_MAG] = t
+        noise, used_up = take_noise(rows, 1, blocks, MAG_COL, mag.NOISE_WIDTH)
+        mag.sample((x[6], x[7], x[8], x[9]), (c[FIELD], c[FIELD + 1], c[FIELD + 2]), dt, st[MAG_BIAS:MAG_BIAS + 3],
+                   c[MAG_WALK], c[MAG_SIGMA], noise, st[HELD_MAG:HELD_MAG + 3])
+        refill |= 2 if used_up else 0
+        fields |= MAG_BITS
+    due = next_due(st[NEXT_BARO], c[BARO_PERIOD], t)
+    if due != st[NEXT_BARO]:
+        st[NEXT_BARO] = due
+        dt = (t - st[LAST_BARO]) * 1e-6
+        st[LAST_BARO] = t
+        noise, used_up = take_noise(rows, 2, blocks, BARO_COL, baro.NOISE_WIDTH)
+        baro.sample(c[HOME_ALT] - x[2], dt, st[BARO_BIAS:BARO_BIAS + 1], c[BARO_WALK], c[P_SIGMA], c[T_SIGMA], noise,
+                    st[HELD_BARO:HELD_BARO + 3])
+        refill |= 4 if used_up else 0
+        fields |= BARO_BITS
+    for i in range(3):
+        out[6 + i] = st[HELD_MAG + i]
+        out[9 + i] = st[HELD_BARO + i]
+    out[12] = fields
+    due = next_due(st[NEXT_GPS], c[GPS_PERIOD], t)
+    if due != st[NEXT_GPS]:
+        st[NEXT_GPS] = due
+        refill |= GPS_DUE
+    return refill
 
 
 @dataclass(frozen=True)
@@ -34,9 +123,9 @@ class SensorFrame:
     """One HIL_SENSOR's worth of readings (SI except where MAVLink's units are named), plus a GPS sample if one is due.
 
     The readings are one list, in HIL_SENSOR's order: accel (m/s², FRD), gyro (rad/s, FRD), mag (gauss, FRD), three
-    each, then static pressure (Pa), pressure altitude (m), temperature (°C) and fields_updated: the list the
-    compiled suite's kernel writes. A frame is made 250 times a second on the plant's critical path and mostly read
-    later (the log encodes it in idle time), so the named fields are views made on reading.
+    each, then static pressure (Pa), pressure altitude (m), temperature (°C) and fields_updated: the list `sense`
+    writes. A frame is made 250 times a second on the plant's critical path and mostly read later (the log encodes it
+    in idle time), so the named fields are views made on reading.
     """
 
     __slots__ = ("time_us", "readings", "gps")
@@ -87,7 +176,14 @@ def scaled(config, factor: float):
     return replace(config, **changes)
 
 
+def _period_us(rate_hz: float) -> int:
+    return int(round(1e6 / rate_hz))
+
+
 class SensorSuite:
+    """The sensors of one vehicle, their noise from child generators of one injected generator (noise=False: every
+    reading is the truth, the GPS still at its rate and latency)."""
+
     def __init__(self, sensor_tables: dict, home: GeoPoint, rng: np.random.Generator, noise: bool = True,
                  where: str = "sensors", noise_scale: float = 1.0):
         def cfg(cls, key):
@@ -97,55 +193,90 @@ class SensorSuite:
         self.mag_config, self.gps_config = cfg(MagConfig, "mag"), cfg(GpsConfig, "gps")
         unknown = sorted(set(sensor_tables) - {"imu", "baro", "mag", "gps"})
         if unknown:
-            from quadsitl.errors import UserError
-
             raise UserError(f"{where}.{unknown[0]}: unknown sensor (known: baro, gps, imu, mag)")
         children = rng.spawn(4)
-        pick = (lambda i: children[i]) if noise else (lambda i: None)
+        imu_rng, baro_rng, mag_rng, gps_rng = children if noise else (None,) * 4
         self.home = home
         self.frame = LocalFrame(home)
-        self.imu = Imu(self.imu_config, pick(0))
-        self.baro = Baro(self.baro_config, pick(1))
-        self.mag = Mag(self.mag_config, pick(2), field_ned_gauss(home.lat_deg, home.lon_deg, home.alt_m))
-        self.gps = Gps(self.gps_config, pick(3), self.frame)
-        self._mag_due, self._baro_due = Schedule(self.mag_config.rate_Hz), Schedule(self.baro_config.rate_Hz)
-        self._gps_due = Schedule(self.gps_config.rate_Hz)
-        self._last = {"baro": 0, "mag": 0, "gps": 0, "imu": 0}
-        self._mag = (0.0, 0.0, 0.0)
-        self._baro = (0.0, 0.0, 0.0)
+        self.gps = Gps(self.gps_config, gps_rng, self.frame)
+        self._gps_last_us = 0
 
-    def _dt(self, name: str, time_us: int) -> float:
-        dt = (time_us - self._last[name]) * 1e-6
-        self._last[name] = time_us
-        return dt
+        self.buffer = np.zeros(BUFFER_SIZE)
+        st, c, self._rows, self._out, blocks = sensor_views(self.buffer)
+        self._blocks = blocks.reshape((BLOCK, N_COLS))  # a view, for the refills
+        i, b, m = self.imu_config, self.baro_config, self.mag_config
+        st[GYRO_BIAS:GYRO_BIAS + 3] = turn_on_bias(imu_rng, 3, i.gyro_turn_on_bias)
+        st[ACCEL_BIAS:ACCEL_BIAS + 3] = turn_on_bias(imu_rng, 3, i.accel_turn_on_bias)
+        st[BARO_BIAS] = turn_on_bias(baro_rng, 1, b.pressure_turn_on_bias)[0]
+        st[MAG_BIAS:MAG_BIAS + 3] = turn_on_bias(mag_rng, 3, m.turn_on_bias)
+        if noise:  # else every walk and σ stays 0: the readings are the truth
+            c[ACCEL_WALK], c[GYRO_WALK] = i.accel_random_walk, i.gyro_random_walk
+            c[ACCEL_SIGMA] = white_sigma(i.accel_noise_density, i.rate_Hz)
+            c[GYRO_SIGMA] = white_sigma(i.gyro_noise_density, i.rate_Hz)
+            c[MAG_WALK], c[MAG_SIGMA] = m.random_walk, white_sigma(m.noise_density, m.rate_Hz)
+            c[BARO_WALK] = b.pressure_random_walk
+            c[P_SIGMA] = white_sigma(b.pressure_noise_density, b.rate_Hz)
+            c[T_SIGMA] = white_sigma(b.temperature_noise_density, b.rate_Hz)
+        c[FIELD:FIELD + 3] = field_ned_gauss(home.lat_deg, home.lon_deg, home.alt_m)
+        c[HOME_ALT] = home.alt_m
+        c[MAG_PERIOD], c[BARO_PERIOD] = _period_us(m.rate_Hz), _period_us(b.rate_Hz)
+        c[GPS_PERIOD] = _period_us(self.gps_config.rate_Hz)
+        # each sensor's generator fills its own columns of the noise blocks
+        self._sources = [(IMU_COL, imu.NOISE_WIDTH, imu_rng), (MAG_COL, mag.NOISE_WIDTH, mag_rng),
+                         (BARO_COL, baro.NOISE_WIDTH, baro_rng)]
+        self._refill(7)
+
+    # --- the suite's state, for reading ---------------------------------------------------------------------------
+    @property
+    def accel_bias(self) -> np.ndarray:
+        return self.buffer[ACCEL_BIAS:ACCEL_BIAS + 3]
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        return self.buffer[GYRO_BIAS:GYRO_BIAS + 3]
+
+    def _refill(self, which: int) -> None:
+        for k, (col, width, rng) in enumerate(self._sources):  # bits 1, 2, 4
+            if which & (1 << k):
+                if rng is not None:
+                    self._blocks[:, col:col + width] = rng.standard_normal((BLOCK, width))
+                self._rows[k] = 0
+
+    def _after_sense(self, time_us: int, x, flags: int) -> None:
+        """What a sample's flags ask for: the GPS's sample, new noise for the columns used up."""
+        if flags & GPS_DUE:
+            dt = (time_us - self._gps_last_us) * 1e-6
+            self._gps_last_us = time_us
+            self.gps.sample(time_us, x[0:3], x[3:6], dt)
+        self._refill(flags)
+
+    def sample(self, truth: Truth) -> SensorFrame:
+        """The sensor frame of a true state (`sense` as plain Python: for tests and tools, not the frame loop)."""
+        t = truth.time_us
+        x = np.zeros(13)
+        x[0:3], x[3:6], x[6:10], x[10:13] = truth.position_ned, truth.velocity_ned, truth.attitude, truth.body_rates
+        flags = sense(t, x, np.asarray(truth.specific_force, dtype=float), self.buffer)
+        if flags:
+            self._after_sense(t, x, flags)
+        return SensorFrame(t, self._out.tolist(), self.gps.ready(t))
 
     def sample_plant(self, time_us: int, plant) -> SensorFrame:
-        """sample() of the plant's state at time_us (sitl.vehicle.Plant): what the HIL server calls each frame."""
-        return self.sample(Truth(time_us, plant.position_ned, plant.velocity_ned, plant.attitude, plant.body_rates,
-                                 plant.specific_force_body))
+        """The sensor frame of the plant's state as it is (its outputs evaluated in still air) at time_us µs."""
+        return self.frame_stepper(plant, 0)(np.zeros(3), time_us)
 
     def frame_stepper(self, plant, n_steps: int):
         """A function (wind_ned, time_us) → SensorFrame: n_steps of the plant's physics with wind_ned held, then the
-        sensor frame of the new state at time_us. The HIL server calls it once a frame; FastSensorSuite's does both
-        in one compiled call."""
+        sensor frame of the new state at time_us, in one compiled call (sitl.step.frame). The HIL server calls it once
+        a frame: what it needs is bound here, not looked up per call."""
+        from sitl.step import frame
+
+        plant_buf, x, out, gps, after, buf = plant.buffer, plant.x, self._out, self.gps, self._after_sense, self.buffer
 
         def step_frame(wind_ned, time_us: int) -> SensorFrame:
-            plant.step(n_steps, wind_ned)
-            return self.sample_plant(time_us, plant)
+            flags = frame(plant_buf, wind_ned, n_steps, plant.steps * plant.dt, buf, time_us)
+            plant.steps += n_steps
+            if flags:
+                after(time_us, x, flags)
+            return SensorFrame(time_us, out.tolist(), gps.ready(time_us))
 
         return step_frame
-
-    def sample(self, truth: Truth) -> SensorFrame:
-        t = truth.time_us
-        # the readings are Python floats: numpy's per-element costs are what a 250 Hz loop cannot afford
-        accel, gyro = self.imu.sample(truth.specific_force.tolist(), truth.body_rates.tolist(), self._dt("imu", t))
-        fields = ACCEL_BITS | GYRO_BITS
-        if self._mag_due.due(t):
-            self._mag = self.mag.sample(truth.attitude.tolist(), self._dt("mag", t))
-            fields |= MAG_BITS
-        if self._baro_due.due(t):
-            self._baro = self.baro.sample(self.home.alt_m - float(truth.position_ned[2]), self._dt("baro", t))
-            fields |= BARO_BITS
-        if self._gps_due.due(t):
-            self.gps.sample(t, truth.position_ned, truth.velocity_ned, self._dt("gps", t))
-        return SensorFrame(t, [*accel, *gyro, *self._mag, *self._baro, fields], self.gps.ready(t))

@@ -22,13 +22,15 @@ SAMPLE_SCHEMA = {"type": "object", "properties": {"t": {"type": "number", "descr
                                                              {"type": "number"}}}}
 
 
-def write_validation_log(path: Path, rows: list[Row], traces: list[Trace], backend: str) -> Path:
+def write_validation_log(path: Path, rows: list[Row], traces: list[Trace]) -> Path:
+    from numba.core import config
+
     with open(path, "wb") as f:
         writer = Writer(f, compression=CompressionType.ZSTD)
         writer.start(profile="quadsitl", library=f"quadsitl {__version__}")
         writer.add_metadata("run", {"process": "validate", "command_line": json.dumps(sys.argv),
                                     "quadsitl_version": __version__, "git_revision": git_revision(),
-                                    "backend": backend, "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                    "numba_jit": "off" if config.DISABLE_JIT else "on", "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                      time.gmtime())})
         row_schema = writer.register_schema("quadsitl.ValidationRow", "jsonschema", json.dumps(ROW_SCHEMA).encode())
         sample_schema = writer.register_schema("quadsitl.ValidationSample", "jsonschema",

@@ -13,8 +13,6 @@ from tools.validation.report import format_table, write_json, write_plots
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", help="write the rows as a JSON list of objects")
     p.add_argument("--log-dir", metavar="DIR", help="where the plots go (default: logs/)")
-    p.add_argument("--backend", choices=("fast", "reference"), default="fast",
-                   help="physics implementation to validate (default: fast)")
     p.add_argument("--only", metavar="NAME", action="append", help="run only scenarios whose name contains NAME")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-log", action="store_true", help="skip the MCAP log of the rows and traces")
@@ -36,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     if json_path and not json_path.parent.is_dir():
         raise UserError(f"--json {args.json}: directory {str(json_path.parent)!r} does not exist")
     for scenario in selected_scenarios(args.only):
-        r, trace = scenario(args.backend)
+        r, trace = scenario()
         rows += r
         if trace.series:
             traces.append(trace)
@@ -45,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_log:
         from tools.validation.logfile import write_validation_log
 
-        path = write_validation_log(log_dir(args.log_dir) / f"{stamp}_validate.mcap", rows, traces, args.backend)
+        path = write_validation_log(log_dir(args.log_dir) / f"{stamp}_validate.mcap", rows, traces)
         print(f"log: {path}")
     if not args.no_plots:
         directory = log_dir(args.log_dir) / f"validate-{stamp}"

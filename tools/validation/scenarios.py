@@ -45,16 +45,16 @@ def _run(plant: Plant, seconds: float, record: Callable[[Plant], list[float]], e
     return np.array(times), np.array(rows)
 
 
-def _airborne(airframe: Airframe, environment: Environment = FREE_SPACE, backend: str = "fast") -> Plant:
-    plant = Plant(airframe, environment, backend=backend)
+def _airborne(airframe: Airframe, environment: Environment = FREE_SPACE) -> Plant:
+    plant = Plant(airframe, environment)
     plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -100.0)))
     return plant
 
 
 # --- seed 000 -----------------------------------------------------------------------------------------------------
 
-def seed000_free_fall(backend: str = "fast") -> tuple[list[Row], Trace]:
-    plant = _airborne(load_airframe("hossain2010"), backend=backend)
+def seed000_free_fall() -> tuple[list[Row], Trace]:
+    plant = _airborne(load_airframe("hossain2010"))
     plant.set_thrust(np.zeros(4))
     t, rec = _run(plant, 1.0, lambda p: [-p.velocity_ned[2], *(abs(_rotation_angle(p.attitude, i)) for i in range(3)),
                                          np.linalg.norm(p.velocity_ned[:2])])
@@ -67,11 +67,10 @@ def seed000_free_fall(backend: str = "fast") -> tuple[list[Row], Trace]:
                        {"Vz up (m/s)": rec[:, 0].tolist()}, "m/s")
 
 
-def _seed000_open_loop(name: str, thrusts: tuple[float, float, float, float], axis: int, figure: str,
-                       backend: str) -> tuple[list[Row], Trace]:
+def _seed000_open_loop(name: str, thrusts: tuple[float, float, float, float], axis: int, figure: str) -> tuple[list[Row], Trace]:
     """Roll (axis 0), pitch (1) or yaw (2) from unequal thrusts (front, right, back, left), as seed 000 Figs 9–11."""
     airframe = load_airframe("hossain2010")
-    plant = _airborne(airframe, backend=backend)
+    plant = _airborne(airframe)
     plant.set_thrust(np.array(thrusts))
     t, rec = _run(plant, 2.0, lambda p: [*(-_rotation_angle(p.attitude, i) for i in range(3)), -p.position_ned[2] - 100.0,
                                          p.position_ned[0], p.position_ned[1], *(2 * abs(p.attitude[1 + i])
@@ -108,16 +107,16 @@ def _seed000_open_loop(name: str, thrusts: tuple[float, float, float, float], ax
     return rows, Trace(name, f"Seed 000 {figure}: thrusts (F,R,B,L) = {thrusts} N", t.tolist(), series, "rad")
 
 
-def seed000_roll(backend: str = "fast"):
-    return _seed000_open_loop("seed000_roll", (1.0, 1.5, 1.0, 0.5), 0, "Fig. 9", backend)
+def seed000_roll():
+    return _seed000_open_loop("seed000_roll", (1.0, 1.5, 1.0, 0.5), 0, "Fig. 9")
 
 
-def seed000_pitch(backend: str = "fast"):
-    return _seed000_open_loop("seed000_pitch", (0.5, 1.0, 1.5, 1.0), 1, "Fig. 10", backend)
+def seed000_pitch():
+    return _seed000_open_loop("seed000_pitch", (0.5, 1.0, 1.5, 1.0), 1, "Fig. 10")
 
 
-def seed000_yaw(backend: str = "fast"):
-    return _seed000_open_loop("seed000_yaw", (1.0, 1.5, 1.0, 1.5), 2, "Fig. 11", backend)
+def seed000_yaw():
+    return _seed000_open_loop("seed000_yaw", (1.0, 1.5, 1.0, 1.5), 2, "Fig. 11")
 
 
 # --- seed 001 -----------------------------------------------------------------------------------------------------
@@ -128,12 +127,12 @@ def _idrissi_speed_commanded() -> Airframe:
     return replace(airframe, propulsion=replace(airframe.propulsion, input_mode="speed", time_constant_s=0.0))
 
 
-def seed001_lift(backend: str = "fast") -> tuple[list[Row], Trace]:
+def seed001_lift() -> tuple[list[Row], Trace]:
     airframe = _idrissi_speed_commanded()
     env = replace(FREE_SPACE, gravity_m_s2=SEED001_GRAVITY)
     rows, series, t = [], {}, None
     for label, rps, seed_accel in (("hover", 85.61, 0.0), ("climb", 88.9, 0.77), ("descend", 79.6, -1.33)):
-        plant = _airborne(airframe, env, backend)
+        plant = _airborne(airframe, env)
         plant.set_rotor_speed(np.full(4, rps * RPS))
         t, rec = _run(plant, 2.0, lambda p: [-p.velocity_ned[2], -p.position_ned[2] - 100.0])
         accel = rec[-1, 0] / 2.0
@@ -143,11 +142,11 @@ def seed001_lift(backend: str = "fast") -> tuple[list[Row], Trace]:
     return rows, Trace("seed001_lift", "Seed 001 Fig. 4(a,b): equal rotor speeds", t.tolist(), series, "m")
 
 
-def seed001_sinusoidal_lift(backend: str = "fast") -> tuple[list[Row], Trace]:
+def seed001_sinusoidal_lift() -> tuple[list[Row], Trace]:
     """Fig. 4(c,d): every motor's thrust swings between 0 and 15 N together; the vehicle sinks near 0 N, lifts near 15."""
     airframe = _idrissi_speed_commanded()
     env = replace(FREE_SPACE, gravity_m_s2=SEED001_GRAVITY)
-    plant = _airborne(airframe, env, backend)
+    plant = _airborne(airframe, env)
     period = 4.0
     b, m, g = airframe.propulsion.thrust_factor, airframe.body.mass_kg, SEED001_GRAVITY
 
@@ -182,11 +181,11 @@ def seed001_sinusoidal_lift(backend: str = "fast") -> tuple[list[Row], Trace]:
                        series, "")
 
 
-def _seed001_tilt(name: str, motor: int, axis: int, backend: str) -> tuple[list[Row], Trace]:
+def _seed001_tilt(name: str, motor: int, axis: int) -> tuple[list[Row], Trace]:
     """Fig. 5: all motors at 5 N, one motor ±0.2 N sinusoidally; compare with the single-axis analytic response."""
     airframe = _idrissi_speed_commanded()
     env = replace(FREE_SPACE, gravity_m_s2=SEED001_GRAVITY)
-    plant = _airborne(airframe, env, backend)
+    plant = _airborne(airframe, env)
     b = airframe.propulsion.thrust_factor
     amp, freq, base = 0.2, 0.5, 5.0
     w = 2 * math.pi * freq
@@ -221,32 +220,32 @@ def _seed001_tilt(name: str, motor: int, axis: int, backend: str) -> tuple[list[
     return rows, Trace(name, f"Seed 001 Fig. 5: motor {motor + 1} at 5 ± 0.2 N, 0.5 Hz", times.tolist(), series, "rad")
 
 
-def seed001_roll(backend: str = "fast"):
-    return _seed001_tilt("seed001_roll", 0, 0, backend)
+def seed001_roll():
+    return _seed001_tilt("seed001_roll", 0, 0)
 
 
-def seed001_pitch(backend: str = "fast"):
-    return _seed001_tilt("seed001_pitch", 1, 1, backend)
+def seed001_pitch():
+    return _seed001_tilt("seed001_pitch", 1, 1)
 
 
 # --- seed 002 -----------------------------------------------------------------------------------------------------
 
-def _motor_bench(voltage: float, backend: str) -> Plant:
+def _motor_bench(voltage: float) -> Plant:
     """The BN12 motors of idrissi2020 on a stiff 12 V supply, duty = V/12: a motor test stand."""
     airframe = load_airframe("idrissi2020")
     airframe = replace(airframe, battery=ideal_supply(12.0))
-    plant = _airborne(airframe, backend=backend)
+    plant = _airborne(airframe)
     plant.set_duty(np.full(4, voltage / 12.0))
     return plant
 
 
-def seed002_motor(backend: str = "fast") -> tuple[list[Row], Trace]:
+def seed002_motor() -> tuple[list[Row], Trace]:
     airframe = load_airframe("idrissi2020")
     motor, prop = airframe.motor, airframe.propulsion
     rows, series, t = [], {}, None
     ratios = []
     for volts in (6.0, 9.0, 12.0):
-        plant = _motor_bench(volts, backend)
+        plant = _motor_bench(volts)
         t, rec = _run(plant, 1.5, lambda p: [p.rotor_speeds[0], p.rotor_thrusts[0]], every=1)
         steady = electrics.steady_state_speed(volts, motor, prop.torque_factor)
         rows.append(Row("seed002_motor", f"steady speed at {volts:g} V: Ke·Ω + (R·d/Kq)·Ω² = V (rad/s)", steady,
@@ -278,12 +277,12 @@ def seed002_motor(backend: str = "fast") -> tuple[list[Row], Trace]:
 
 # --- conservation -------------------------------------------------------------------------------------------------
 
-def conservation_spin(backend: str = "fast") -> tuple[list[Row], Trace]:
+def conservation_spin() -> tuple[list[Row], Trace]:
     """A torque-free tumbling body with a full inertia tensor keeps its angular momentum and energy over 60 s."""
     airframe = load_airframe("hossain2010")
     inertia = ((0.03, 0.002, -0.001), (0.002, 0.04, 0.003), (-0.001, 0.003, 0.06))
     airframe = replace(airframe, body=replace(airframe.body, inertia_kg_m2=inertia))
-    plant = Plant(airframe, FREE_SPACE, backend=backend)
+    plant = Plant(airframe, FREE_SPACE)
     plant.reset(plant.model.initial_state(body_rates=(0.3, 2.0, 0.4)))  # near the intermediate axis: it tumbles
     plant.set_thrust(np.zeros(4))
     big_i = np.array(inertia)
@@ -301,13 +300,13 @@ def conservation_spin(backend: str = "fast") -> tuple[list[Row], Trace]:
         Row("conservation_spin", "angular momentum drift over 60 s, |ΔH|/|H|", 0.0, dh, 1e-6),
         Row("conservation_spin", "kinetic energy drift over 60 s, |ΔE|/E", 0.0, de, 1e-6),
         Row("conservation_spin", "with two CCW rotors spinning (gyroscopic): |Δ(Iω + h_r)|/|H| over 60 s", 0.0,
-            _gyroscopic_drift(backend), 1e-6),
+            _gyroscopic_drift(), 1e-6),
     ]
     series = {"ωx (rad/s)": rec[:, 4].tolist(), "ωy (rad/s)": rec[:, 5].tolist(), "ωz (rad/s)": rec[:, 6].tolist()}
     return rows, Trace("conservation_spin", "Torque-free tumble, full inertia tensor", t.tolist(), series, "rad/s")
 
 
-def _gyroscopic_drift(backend: str) -> float:
+def _gyroscopic_drift() -> float:
     """Body plus spinning rotors, no external torque: the total angular momentum I·ω + h_r is constant in the world.
 
     Only the rotors' momentum matters here, so thrust and drag factors are made negligible; the front and back rotors
@@ -317,7 +316,7 @@ def _gyroscopic_drift(backend: str) -> float:
     prop = replace(airframe.propulsion, input_mode="speed", thrust_factor=1e-18, torque_factor=1e-18,
                    rotor_inertia_kg_m2=1e-3, max_speed_rad_s=200.0)
     airframe = replace(airframe, propulsion=prop)
-    plant = Plant(airframe, FREE_SPACE, backend=backend)
+    plant = Plant(airframe, FREE_SPACE)
     speeds = np.array([100.0, 0.0, 100.0, 0.0])
     plant.reset(plant.model.initial_state(body_rates=(1.0, 0.5, 0.2), rotor_speeds=speeds))
     plant.set_rotor_speed(speeds)
@@ -331,7 +330,7 @@ def _gyroscopic_drift(backend: str) -> float:
     return float(np.linalg.norm(rec - rec[0], axis=1).max() / np.linalg.norm(rec[0]))
 
 
-def conservation_hover(backend: str = "fast") -> tuple[list[Row], Trace]:
+def conservation_hover() -> tuple[list[Row], Trace]:
     """The default vehicle's hover: the duty that holds altitude gives Σ thrust = m·g (electrics, battery and all)."""
     airframe = load_airframe("default")
     env = Environment(ground=False)
@@ -339,7 +338,7 @@ def conservation_hover(backend: str = "fast") -> tuple[list[Row], Trace]:
     lo, hi = 0.0, 1.0
     for _ in range(40):  # bisect on the duty whose settled vertical acceleration is zero
         duty = 0.5 * (lo + hi)
-        plant = Plant(airframe, env, backend=backend)
+        plant = Plant(airframe, env)
         speed = math.sqrt(m * g / 4 / airframe.propulsion.thrust_factor)
         plant.reset(plant.model.initial_state(position_ned=(0, 0, -50), rotor_speeds=np.full(4, speed)))
         plant.set_duty(np.full(4, duty))
@@ -375,7 +374,7 @@ def _settle_time(t: np.ndarray, x: np.ndarray, target: float, band: float) -> fl
     return float(t[outside[-1] + 1]) if outside[-1] + 1 < len(t) else math.inf
 
 
-def seed000_closed_loop(backend: str = "fast") -> tuple[list[Row], Trace]:
+def seed000_closed_loop() -> tuple[list[Row], Trace]:
     """Fig. 12: from roll 0.6, pitch 0.8, yaw 0.5 rad and 5 m, the four PID loops bring the vehicle level, to yaw 0
     and to 2 m. Settling and overshoot are reported next to what the figure shows; the final state is checked."""
     from tools.validation.seed000_control import Seed000Controller, Seed000Gains, routh_margin
@@ -383,7 +382,7 @@ def seed000_closed_loop(backend: str = "fast") -> tuple[list[Row], Trace]:
 
     airframe = load_airframe("hossain2010")
     gains = Seed000Gains.from_airframe(airframe)
-    plant = _airborne(airframe, backend=backend)
+    plant = _airborne(airframe)
     # seed angles (roll, pitch, yaw) = (0.6, 0.8, 0.5) are FRD (−0.6, −0.8, −0.5); 5 m up
     plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -5.0), attitude=quat_from_euler(-0.6, -0.8, -0.5)))
     controller = Seed000Controller(gains, airframe.body.mass_kg)
