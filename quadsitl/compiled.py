@@ -40,13 +40,13 @@ def stage(fn=None, *, inline: bool = False):
 
     numba compiles each stage function once, on its own, and optimises and emits machine code for it together with
     everything it calls: each level of composition compiles its whole subtree again. Keep the levels few (cold
-    compile time); the leaves may be many. inline=True copies the function's body into its callers (numba's
-    inline="always"): for a large function on the hot path, which the compiler would otherwise call with all its
-    arguments copied."""
+    compile time); the leaves may be many. inline=True has LLVM inline the function into its callers (numba's
+    forceinline): for a large function on the hot path, which would otherwise be called with all its arguments
+    copied."""
 
     def wrap(fn):
         _STAGE_FILES.add(os.path.abspath(inspect.getfile(fn)))
-        return register_jitable(inline="always" if inline else "never", **JIT_OPTIONS)(fn)
+        return register_jitable(forceinline=inline, **JIT_OPTIONS)(fn)
 
     return wrap if fn is None else wrap(fn)
 

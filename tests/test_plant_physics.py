@@ -128,3 +128,97 @@ def test_gust_ramps_in_and_out():
     assert math.isclose(w.velocity(10.5, 10)[1], 3.0)
     assert w.velocity(12.0, 10)[1] == 6.0
     assert w.velocity(15.1, 10)[1] == 0.0
+
+
+# --- analytic cases, and the same source as plain Python -------------------------------------------------------
+
+def test_free_fall_is_exact_and_the_accelerometer_reads_zero():
+    """Gravity alone (no drag, no ground, rotors off): RK4 integrates z = ½·g·t² exactly; specific force is 0."""
+    plant = Plant(load_airframe("hossain2010"), Environment(drag=False, ground=False))
+    plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -100.0), velocity_ned=(1.0, 0.0, 0.0)))
+    plant.set_thrust(np.zeros(4))
+    plant.step(1500)  # 1.5 s
+    t, g = plant.time_s, 9.80665
+    np.testing.assert_allclose(plant.position_ned, [1.0 * t, 0.0, -100.0 + 0.5 * g * t * t], atol=1e-9)
+    np.testing.assert_allclose(plant.velocity_ned, [1.0, 0.0, g * t], atol=1e-9)
+    np.testing.assert_allclose(plant.specific_force_body, 0.0, atol=1e-12)
+    np.testing.assert_allclose(plant.acceleration_ned, [0.0, 0.0, g], atol=1e-12)
+
+
+def test_hover_thrust_holds_the_weight_and_a_roll_torque_gives_the_analytic_rate():
+    """Thrust mode: four rotors at m·g/4 each hold the vehicle; adding ΔT on the left rotor and taking it from the
+    right gives a pure roll torque 2·ΔT·l: ω̇x = 2·ΔT·l/Ixx and φ = ½·ω̇x·t² while small."""
+    airframe = load_airframe("hossain2010")
+    plant = Plant(airframe, Environment(drag=False, ground=False))
+    plant.reset(plant.model.initial_state(position_ned=(0.0, 0.0, -50.0)))
+    m, g = airframe.body.mass_kg, 9.80665
+    hover = m * g / 4
+    plant.set_thrust(np.full(4, hover))
+    plant.step(1000)
+    np.testing.assert_allclose(plant.position_ned, [0.0, 0.0, -50.0], atol=1e-9)
+    np.testing.assert_allclose(plant.rotor_thrusts, hover, rtol=1e-12)
+    positions = np.array([r.position_m for r in airframe.rotors])
+    right, left = int(np.argmax(positions[:, 1])), int(np.argmin(positions[:, 1]))
+    arm = positions[right, 1]
+    thrusts = np.full(4, hover)
+    delta = 0.05 * hover
+    thrusts[left] += delta
+    thrusts[right] -= delta
+    plant.set_thrust(thrusts)
+    plant.step(100)
+    t = 0.1
+    ixx = airframe.body.inertia_kg_m2[0][0]
+    rate = 2 * delta * arm / ixx  # roll right (positive) when the left rotor pushes harder
+    assert math.isclose(plant.body_rates[0], rate * t, rel_tol=1e-3)
+    from quadsitl.rotations import quat_to_euler
+
+    assert math.isclose(quat_to_euler(plant.attitude)[0], 0.5 * rate * t * t, rel_tol=1e-3)
+
+
+_PLAIN_PYTHON_FLIGHT = """
+import json, math
+import numpy as np
+import sitl.step
+from quadsitl.geodesy import DEFAULT_HOME
+from sitl.airframe import load_airframe
+from sitl.environment import Environment
+from sitl.sensors import SensorSuite
+from sitl.vehicle import Plant
+
+assert not hasattr(sitl.step.frame, "signatures"), "compiled, though NUMBA_DISABLE_JIT=1"
+fall = Plant(load_airframe("default"), Environment(drag=False, ground=False))
+fall.reset(fall.model.initial_state(position_ned=(0.0, 0.0, -10.0)))
+fall.step(20)
+hover = Plant(load_airframe("hossain2010"), Environment(ground=False))
+hover.reset(hover.model.initial_state(position_ned=(0.0, 0.0, -10.0)))
+hover.set_thrust(np.full(4, hover.model.airframe.body.mass_kg * 9.80665 / 4))
+suite = SensorSuite({}, DEFAULT_HOME, np.random.default_rng(0), noise=False)
+frame = suite.frame_stepper(hover, 4)(np.zeros(3), 4000)
+print(json.dumps({"t": fall.time_s, "z": fall.x[2], "vz": fall.x[5], "charge": fall.x[fall.layout.charge],
+                  "hover_z": hover.x[2], "accel": frame.accel, "pressure": frame.pressure_Pa}))
+"""
+
+
+def test_the_same_source_runs_as_plain_python():
+    """NUMBA_DISABLE_JIT=1: the kernel and its stage functions run as the readable Python; the physics holds there
+    too (free fall with the avionics draining the pack, hover at m·g, the sensors of it)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from quadsitl import atmosphere
+    from quadsitl.geodesy import DEFAULT_HOME
+
+    proc = subprocess.run([sys.executable, "-c", _PLAIN_PYTHON_FLIGHT], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "NUMBA_DISABLE_JIT": "1"})
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)
+    g = 9.80665
+    assert math.isclose(r["z"], -10.0 + 0.5 * g * r["t"] ** 2, abs_tol=1e-12)
+    assert math.isclose(r["vz"], g * r["t"], abs_tol=1e-12)
+    battery = load_airframe("default").battery
+    assert math.isclose(r["charge"], battery.avionics_current_A * r["t"], rel_tol=1e-9)  # rotors off: avionics only
+    assert math.isclose(r["hover_z"], -10.0, abs_tol=1e-9)
+    np.testing.assert_allclose(r["accel"], [0.0, 0.0, -g], atol=1e-9)  # hovering: the rotors' push, −g on body z
+    assert math.isclose(r["pressure"], atmosphere.pressure_Pa(DEFAULT_HOME.alt_m + 10.0), rel_tol=1e-9)

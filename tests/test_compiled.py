@@ -1,0 +1,71 @@
+"""The compiled kernels' cache: it follows every file the kernel's code comes from, not only the kernel's own."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+STAGE = """
+from quadsitl.compiled import stage
+
+OFFSET = {offset}
+
+
+@stage
+def shifted(x):
+    return x + OFFSET
+"""
+
+KERNEL = """
+import json
+import numpy as np
+from quadsitl.compiled import kernel
+import stage_module
+
+
+@kernel()
+def run(a):
+    return stage_module.shifted(a[0])
+
+
+value = run(np.ones(1))
+print(json.dumps({"value": value, "cache_hits": sum(run.stats.cache_hits.values())}))
+"""
+
+
+def test_a_change_in_a_stage_file_recompiles_the_kernel(tmp_path):
+    """numba keys cache=True on the jitted function's own file: a kernel whose stage function lives in another file
+    would keep the old code. quadsitl.compiled.kernel keys it on the stage files too."""
+    (tmp_path / "kernel_module.py").write_text(KERNEL)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": os.pathsep.join([str(tmp_path), str(Path(__file__).resolve().parents[1])])}
+    env.pop("NUMBA_DISABLE_JIT", None)
+
+    def run(offset):
+        if offset is not None:
+            (tmp_path / "stage_module.py").write_text(STAGE.format(offset=offset))
+        proc = subprocess.run([sys.executable, str(tmp_path / "kernel_module.py")], capture_output=True, text=True,
+                              timeout=120, env=env)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    assert run(1.0) == {"value": 2.0, "cache_hits": 0}  # compiled, cached
+    assert run(None) == {"value": 2.0, "cache_hits": 1}  # nothing changed: loaded
+    assert run(10.0) == {"value": 11.0, "cache_hits": 0}  # the stage file changed: compiled again
+
+
+def test_the_plant_kernel_depends_on_every_stage_and_constant_file():
+    import sitl.step
+
+    cache = getattr(sitl.step.frame, "_cache", None)
+    if cache is None:
+        pytest.skip("NUMBA_DISABLE_JIT: nothing is compiled")
+    root = Path(__file__).resolve().parents[1]
+    names = ["sitl/battery.py", "sitl/electrics.py", "sitl/rotor.py", "sitl/environment.py", "sitl/body.py",
+             "sitl/state.py", "sitl/step.py", "sitl/sensors/base.py", "sitl/sensors/imu.py", "sitl/sensors/mag.py",
+             "sitl/sensors/baro.py", "sitl/sensors/suite.py", "quadsitl/atmosphere.py"]
+    assert {str(root / n) for n in names} <= cache.files
