@@ -6,9 +6,11 @@
     rotor thrust, drag torque and angular momentum (rotor.py) → drag against the air and ground contact
     (environment.py) → Newton–Euler with the rotors' gyroscopic term (body.py)
 
-`rk4_step` integrates it (classic RK4) and `constrain` applies what the integrator cannot: a unit quaternion, rotor
-speeds ≥ 0, never deeper than MAX_PENETRATION_M into the ground, touchdowns recorded. `frame` is the kernel: n_steps
-of that with the command and wind held, then the sensor suite's sample of the new state (sitl/sensors/suite.py).
+`frame`, the kernel, integrates it with classic RK4, n_steps with the command and wind held, each step followed by
+`constrain`: what the integrator cannot do (a unit quaternion, rotor speeds ≥ 0, never deeper than MAX_PENETRATION_M
+into the ground, touchdowns recorded); then it takes the sensor suite's sample of the new state
+(sitl/sensors/suite.py). The RK4 loop is written in the kernel itself: every function numba compiles on its own is
+compiled again inside each caller's machine code, so each level of composition costs cold compile time.
 
 Everything lives in plain float arrays: the plant's one buffer (constants, then state x, rotor input u, contact
 record, outputs y, RK4 work: see `plant_views`) and the sensor suite's (sitl/sensors/suite.py). One array per side,
@@ -192,26 +194,6 @@ RK4_WEIGHTS = (1.0, 2.0, 2.0, 1.0)  # and its weight (÷ 6)
 
 
 @stage
-def rk4_step(x, u, wind, dt, c, positions, axes, efficiency, contacts, soc_points, ocv_points, y, work):
-    """x ← x + dt·(k1 + 2k2 + 2k3 + k4)/6, classic RK4 with u and wind held over the step; kᵢ = ẋ at
-    x + RK4_NODES[i]·dt·kᵢ₋₁. (One call of the derivative in a loop, not four: the compiler inlines it once.)"""
-    size = len(x)
-    k, xt, weighted = work[0:size], work[size:2 * size], work[2 * size:3 * size]
-    for i in range(size):
-        xt[i] = x[i]
-        weighted[i] = 0.0
-    for s in range(4):
-        derivative(xt, u, wind, c, positions, axes, efficiency, contacts, soc_points, ocv_points, k, y, False)
-        w = RK4_WEIGHTS[s]
-        h = RK4_NODES[s + 1] * dt if s < 3 else 0.0
-        for i in range(size):
-            weighted[i] += w * k[i]
-            xt[i] = x[i] + h * k[i]
-    for i in range(size):
-        x[i] += dt / 6.0 * weighted[i]
-
-
-@stage
 def constrain(x, n, c, contacts, contact, t, sink_rate):
     """After a step: unit quaternion, rotor speeds ≥ 0, the ground never passed through, touchdowns recorded (at
     sim time t s, with the sink rate m/s the step started with)."""
@@ -236,32 +218,38 @@ def constrain(x, n, c, contacts, contact, t, sink_rate):
         contact[0] = 0.0
 
 
-@stage
-def advance(buf, wind, n_steps, t0):
-    """n_steps of RK4 on the plant's buffer with u and wind held, from sim time t0 s; then the outputs y at the
-    final state. Returns (x, y)."""
-    dt, p, positions, axes, efficiency, contacts, soc_points, ocv_points, x, u, contact, y, work = plant_views(buf)
-    c = read_constants(p)
-    n = len(u)
-    instant = c.electric < 0.5 and c.tau == 0.0  # a speed setpoint without lag: Ω is the setpoint
-    for step in range(n_steps):
-        if instant:
-            for k in range(n):
-                x[ROTOR0 + k] = u[k]
-        sink_rate = x[5]
-        rk4_step(x, u, wind, dt, c, positions, axes, efficiency, contacts, soc_points, ocv_points, y, work)
-        constrain(x, n, c, contacts, contact, t0 + (step + 1) * dt, sink_rate)
-    derivative(x, u, wind, c, positions, axes, efficiency, contacts, soc_points, ocv_points, work, y, True)
-    return x, y
-
-
 # what the compiled frame reads besides the stage functions' files: the constants of these modules
 @kernel(state, environment, battery, atmosphere, sensor_base, sensor_suite)
 def frame(plant_buf, wind, n_steps, t0, sensor_buf, t_us):
     """The plant process's one compiled call: n_steps physics steps from sim time t0 s with the plant's rotor input
     and wind (m/s, NED) held, then, if sensor_buf is not empty, the sensor suite's sample of the new state at t_us
     (its flags: sitl.sensors.suite.sense). Both buffers are borrowed (quadsitl.compiled)."""
-    x, y = advance(borrow(plant_buf), borrow(wind), n_steps, t0)
+    buf, wind = borrow(plant_buf), borrow(wind)
+    dt, p, positions, axes, efficiency, contacts, soc_points, ocv_points, x, u, contact, y, work = plant_views(buf)
+    c = read_constants(p)
+    n, size = len(u), len(x)
+    k, xt, weighted = work[0:size], work[size:2 * size], work[2 * size:3 * size]
+    instant = c.electric < 0.5 and c.tau == 0.0  # a speed setpoint without lag: Ω is the setpoint
+    for step in range(n_steps):
+        if instant:
+            for r in range(n):
+                x[ROTOR0 + r] = u[r]
+        sink_rate = x[5]
+        # classic RK4: x ← x + dt·(k1 + 2k2 + 2k3 + k4)/6, each kᵢ = ẋ at x + RK4_NODES[i]·dt·kᵢ₋₁ (one call of the
+        # derivative in a loop, not four: the compiler inlines it once)
+        for i in range(size):
+            xt[i] = x[i]
+            weighted[i] = 0.0
+        for s in range(4):
+            derivative(xt, u, wind, c, positions, axes, efficiency, contacts, soc_points, ocv_points, k, y, False)
+            h = RK4_NODES[s + 1] * dt if s < 3 else 0.0
+            for i in range(size):
+                weighted[i] += RK4_WEIGHTS[s] * k[i]
+                xt[i] = x[i] + h * k[i]
+        for i in range(size):
+            x[i] += dt / 6.0 * weighted[i]
+        constrain(x, n, c, contacts, contact, t0 + (step + 1) * dt, sink_rate)
+    derivative(x, u, wind, c, positions, axes, efficiency, contacts, soc_points, ocv_points, k, y, True)
     if len(sensor_buf) == 0:
         return 0
     return sense(t_us, x, y, borrow(sensor_buf))
