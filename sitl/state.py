@@ -1,4 +1,4 @@
-"""The plant's state vector and output vector layouts, shared by the reference and the fast implementation.
+"""The plant's state vector and output vector layouts (sitl/step.py computes them; Plant and the recorders read them).
 
 State x (SI):  [0:3] position NED m · [3:6] velocity NED m/s · [6:10] attitude quaternion (w,x,y,z) FRD→NED ·
 [10:13] body rates FRD rad/s · [13:13+n] rotor speeds rad/s (≥ 0) · [13+n] charge drawn from the battery A·s.
