@@ -7,7 +7,7 @@ import pytest
 
 from quadsitl.geodesy import DEFAULT_HOME, GeoPoint, LocalFrame
 from quadsitl.magfield import field_ned_gauss
-from quadsitl.rotations import quat_from_euler
+from quadsitl.rotations import quat_from_euler, quat_to_dcm
 from quadsitl import atmosphere
 from sitl.sensors import SensorSuite, Truth
 from sitl.sensors.suite import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS
@@ -101,3 +101,50 @@ def test_home_parse_errors(text, problem):
 
     with pytest.raises(UserError, match=problem):
         GeoPoint.parse(text)
+
+
+def _tumbling_plant():
+    from sitl.airframe import load_airframe
+    from sitl.environment import Environment
+    from sitl.vehicle import Plant
+
+    plant = Plant(load_airframe("default"), Environment(ground=False))
+    plant.reset(plant.model.initial_state(position_ned=(3.0, -2.0, -30.0), rotor_speeds=np.full(4, 500.0),
+                                          attitude=quat_from_euler(0.1, -0.2, 1.0), body_rates=(0.3, -0.2, 0.5)))
+    plant.set_command(np.array([0.5, 0.4, 0.45, 0.42]))
+    return plant
+
+
+def test_the_plants_frame_reads_its_truth_without_noise():
+    """Through the plant process's one compiled call (physics steps, then the sensors of the new state)."""
+    plant = _tumbling_plant()
+    s = SensorSuite({}, DEFAULT_HOME, np.random.default_rng(0), noise=False)
+    step_frame = s.frame_stepper(plant, 4)
+    field = np.array(field_ned_gauss(DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg, DEFAULT_HOME.alt_m))
+    for k in range(1, 60):
+        frame = step_frame(np.array([2.0, -1.0, 0.3]), k * 4000)
+        assert frame.time_us == k * 4000 and plant.steps == 4 * k
+        np.testing.assert_allclose(frame.accel, plant.specific_force_body, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(frame.gyro, plant.body_rates, rtol=0, atol=1e-12)
+        if frame.fields_updated & MAG_BITS:
+            np.testing.assert_allclose(frame.mag, quat_to_dcm(plant.attitude).T @ field, atol=1e-12)
+        if frame.fields_updated & BARO_BITS:
+            alt = DEFAULT_HOME.alt_m - plant.position_ned[2]
+            assert math.isclose(frame.pressure_Pa, atmosphere.pressure_Pa(alt), rel_tol=1e-12)
+            assert math.isclose(frame.pressure_alt_m, alt, abs_tol=1e-6)
+    assert np.linalg.norm(plant.body_rates) > 0.1 and abs(plant.specific_force_body[2]) > 1.0  # it really moved
+
+
+def test_the_plants_frame_has_the_stated_noise():
+    plant = _tumbling_plant()
+    plant.set_command(np.full(4, 0.46))
+    s = SensorSuite({}, DEFAULT_HOME, np.random.default_rng(5))
+    step_frame = s.frame_stepper(plant, 4)
+    errors = []
+    for k in range(1, 3000):  # twelve noise blocks: the refills are crossed
+        frame = step_frame(np.zeros(3), k * 4000)
+        errors.append(np.r_[frame.accel, frame.gyro] - np.r_[plant.specific_force_body, plant.body_rates])
+    white = np.diff(np.array(errors), axis=0).std(axis=0) / math.sqrt(2)
+    c = s.imu_config
+    np.testing.assert_allclose(white[:3], c.accel_noise_density * math.sqrt(c.rate_Hz), rtol=0.1)
+    np.testing.assert_allclose(white[3:], c.gyro_noise_density * math.sqrt(c.rate_Hz), rtol=0.1)

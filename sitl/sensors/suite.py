@@ -20,7 +20,7 @@ from quadsitl.errors import UserError
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import field_ned_gauss
 from sitl.sensors import baro, imu, mag
-from sitl.sensors.base import config_from_table, next_due, normal_blocks, turn_on_bias, white_sigma
+from sitl.sensors.base import config_from_table, next_due, turn_on_bias, white_sigma
 from sitl.sensors.baro import BaroConfig
 from sitl.sensors.gps import Gps, GpsConfig, GpsSample
 from sitl.sensors.imu import ImuConfig
@@ -63,6 +63,19 @@ def take_noise(rows, which, blocks, first_col, width):
 
 
 @stage
+def time_since_if_due(st, next_at, last_at, period_us, t):
+    """The schedule whose next time is st[next_at] (µs): if due at t µs, move it on, note t in st[last_at] and return
+    the time since the sample before (s); else −1."""
+    due = next_due(st[next_at], period_us, t)
+    if due == st[next_at]:
+        return -1.0
+    st[next_at] = due
+    dt = (t - st[last_at]) * 1e-6
+    st[last_at] = t
+    return dt
+
+
+@stage
 def sense(t, x, y, buf):
     """One frame at t µs of the plant's state x and outputs y (sitl/state.py): the IMU, and the magnetometer and
     barometer when due, into the readings out; returns flags: the noise columns to refill before the next call (1 IMU,
@@ -76,21 +89,15 @@ def sense(t, x, y, buf):
                st[GYRO_BIAS:GYRO_BIAS + 3], c[ACCEL_WALK], c[GYRO_WALK], c[ACCEL_SIGMA], c[GYRO_SIGMA], noise, out[0:6])
     refill |= 1 if used_up else 0
     fields = ACCEL_BITS | GYRO_BITS
-    due = next_due(st[NEXT_MAG], c[MAG_PERIOD], t)
-    if due != st[NEXT_MAG]:
-        st[NEXT_MAG] = due
-        dt = (t - st[LAST_MAG]) * 1e-6
-        st[LAST_MAG] = t
+    dt = time_since_if_due(st, NEXT_MAG, LAST_MAG, c[MAG_PERIOD], t)
+    if dt >= 0.0:
         noise, used_up = take_noise(rows, 1, blocks, MAG_COL, mag.NOISE_WIDTH)
         mag.sample((x[6], x[7], x[8], x[9]), (c[FIELD], c[FIELD + 1], c[FIELD + 2]), dt, st[MAG_BIAS:MAG_BIAS + 3],
                    c[MAG_WALK], c[MAG_SIGMA], noise, st[HELD_MAG:HELD_MAG + 3])
         refill |= 2 if used_up else 0
         fields |= MAG_BITS
-    due = next_due(st[NEXT_BARO], c[BARO_PERIOD], t)
-    if due != st[NEXT_BARO]:
-        st[NEXT_BARO] = due
-        dt = (t - st[LAST_BARO]) * 1e-6
-        st[LAST_BARO] = t
+    dt = time_since_if_due(st, NEXT_BARO, LAST_BARO, c[BARO_PERIOD], t)
+    if dt >= 0.0:
         noise, used_up = take_noise(rows, 2, blocks, BARO_COL, baro.NOISE_WIDTH)
         baro.sample(c[HOME_ALT] - x[2], dt, st[BARO_BIAS:BARO_BIAS + 1], c[BARO_WALK], c[P_SIGMA], c[T_SIGMA], noise,
                     st[HELD_BARO:HELD_BARO + 3])
