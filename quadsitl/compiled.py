@@ -35,20 +35,15 @@ JIT_OPTIONS = {"error_model": "numpy"}
 _STAGE_FILES: set[str] = set()  # the files of every stage function: what a kernel's cache depends on
 
 
-def stage(fn=None, *, inline: bool = False):
+def stage(fn):
     """A model's stage function: plain Python when called from Python, compiled into the kernel that calls it.
 
-    numba compiles each stage function once, on its own, and optimises and emits machine code for it together with
-    everything it calls: each level of composition compiles its whole subtree again. Keep the levels few (cold
-    compile time); the leaves may be many. inline=True has LLVM inline the function into its callers (numba's
-    forceinline): for a large function on the hot path, which would otherwise be called with all its arguments
-    copied."""
-
-    def wrap(fn):
-        _STAGE_FILES.add(os.path.abspath(inspect.getfile(fn)))
-        return register_jitable(forceinline=inline, **JIT_OPTIONS)(fn)
-
-    return wrap if fn is None else wrap(fn)
+    numba compiles each stage function once, on its own, and then again inside the machine code of each function
+    that calls it: keep the levels of composition few (cold compile time); the leaves may be many. Every stage is
+    inlined into its caller by LLVM (numba's forceinline): the hot path has no calls with their arguments copied, and
+    each stage compiles for one set of flags only (a callee inherits forceinline from its caller)."""
+    _STAGE_FILES.add(os.path.abspath(inspect.getfile(fn)))
+    return register_jitable(forceinline=True, **JIT_OPTIONS)(fn)
 
 
 def source_stamp(files) -> tuple:

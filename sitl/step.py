@@ -93,7 +93,7 @@ def plant_views(buf):
             buf[at:at + 3 * size])
 
 
-@stage(inline=True)
+@stage
 def derivative(x, u, wind, c, positions, axes, efficiency, contacts, soc_points, ocv_points, xdot, y, outputs):
     """ẋ at x into xdot, for rotor input u (ESC duty, or speed setpoints in rad/s) and the air's velocity wind (m/s,
     NED); the outputs into y too if `outputs` (the RK4 stages need none). Each stage: its own file."""
