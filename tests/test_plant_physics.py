@@ -222,3 +222,28 @@ def test_the_same_source_runs_as_plain_python():
     assert math.isclose(r["hover_z"], -10.0, abs_tol=1e-9)
     np.testing.assert_allclose(r["accel"], [0.0, 0.0, -g], atol=1e-9)  # hovering: the rotors' push, −g on body z
     assert math.isclose(r["pressure"], atmosphere.pressure_Pa(DEFAULT_HOME.alt_m + 10.0), rel_tol=1e-9)
+
+
+def test_a_failed_rotor_and_an_aged_battery():
+    """fail_rotor scales that rotor's thrust and drag torque (at its speed, T = eff·b·Ω²); age_battery takes capacity
+    away at once and adds resistance: the terminal voltage is V_oc(SoC) − (R + ΔR)·I."""
+    airframe = load_airframe("default")
+    p = Plant(airframe, Environment(ground=False))
+    p.reset(p.model.initial_state(position_ned=(0.0, 0.0, -50.0), rotor_speeds=np.full(4, 500.0)))
+    p.fail_rotor(2, 0.3)
+    p.age_battery(extra_resistance_ohm=0.1, capacity_loss=0.2)
+    p.set_duty(np.full(4, 0.5))
+    p.step(400)
+    b = airframe.propulsion.thrust_factor
+    omega = p.rotor_speeds
+    np.testing.assert_allclose(p.rotor_thrusts, b * omega**2 * np.array([1.0, 1.0, 0.3, 1.0]), rtol=1e-12)
+    assert omega[2] > omega[0]  # less drag torque on the damaged rotor: it spins faster at the same duty
+    battery = airframe.battery
+    # the capacity lost counts as charge drawn: 20 % at once, then what 0.4 s of flight draws
+    drawn_in_flight = p.charge_drawn_Ah - 0.2 * battery.capacity_Ah
+    assert 0.0 < drawn_in_flight * 3600 < 0.4 * 40.0
+    assert math.isclose(p.state_of_charge, battery.initial_soc - p.charge_drawn_Ah / battery.capacity_Ah,
+                        rel_tol=1e-12)
+    v_oc = battery.open_circuit_voltage(p.state_of_charge)
+    resistance = battery.internal_resistance_ohm + 0.1
+    assert math.isclose(p.battery_voltage, v_oc - resistance * p.battery_current, rel_tol=1e-9)
