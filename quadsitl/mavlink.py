@@ -8,6 +8,8 @@ and hands every message in either direction to an optional tap (the flight log r
 from __future__ import annotations
 
 import errno
+import hashlib
+import hmac
 import os
 import select
 import socket
@@ -19,11 +21,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl import mavlink_fast
 from quadsitl.errors import UserError
-from quadsitl.stopping import STOP
 
 Address = tuple[str, int]
 # (link name, "in"|"out", raw bytes, message or None: see send_values; mavlink_fast.decode(raw) gives it)
 Tap = Callable[[str, str, bytes, object], None]
+PARSERS_KEPT = 64  # per-sender parsers per link (frames split over datagrams); the least recently created go first
 
 
 class _NullFile:
@@ -31,9 +33,30 @@ class _NullFile:
         pass
 
 
+class _Codec(mavlink.MAVLink):
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        """pymavlink's check with the signature verified before the stream's timestamp moves on (pymavlink moves it
+        first: one forged frame with a far-future timestamp would lock the real sender's stream out)."""
+        signing = self.signing
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(msgbuf[-12:-6], "little")
+        stream = (link_id, srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # a replay, or older than what this stream already sent
+        if last is None and timestamp + 6_000_000 < signing.timestamp:
+            return False  # a new stream more than a minute behind our clock
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
 def codec(sysid: int, compid: int) -> mavlink.MAVLink:
     """A pymavlink MAVLink 2 codec with our identity, that never writes anywhere by itself."""
-    mav = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
+    mav = _Codec(_NullFile(), srcSystem=sysid, srcComponent=compid)
     mav.robust_parsing = True
     return mav
 
@@ -68,8 +91,13 @@ class LinkUrl:
         return f"{self.kind}:{self.address[0]}:{self.address[1]}"
 
 
-def bind_udp(address: Address, what: str) -> socket.socket:
-    """A non-blocking UDP socket bound to address; 'port in use' and friends become one clear line."""
+def bind_udp(address: Address | socket.socket, what: str) -> socket.socket:
+    """A non-blocking UDP socket bound to address (or one bound already, taken over with what waits in it); 'port in
+    use' and friends become one clear line."""
+    if isinstance(address, socket.socket):
+        address.setblocking(False)
+        address.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        return address
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind(address)
@@ -83,25 +111,10 @@ def bind_udp(address: Address, what: str) -> socket.socket:
     return sock
 
 
-def idle_step(hooks) -> bool:
-    """Do one piece of deferred work from the first of `hooks` that has any (each hook() returns True if it did).
-    A Ctrl-C or SIGTERM that comes during it stops the process at its end (quadsitl.stopping)."""
-    STOP.holding = True
-    try:
-        for hook in hooks:
-            if hook():
-                return True
-        return False
-    finally:
-        STOP.holding = False
-        if STOP.pending:
-            STOP.raise_pending()
-
-
 class UdpLink:
     """One MAVLink endpoint over UDP."""
 
-    def __init__(self, name: str, sysid: int, compid: int, *, local: Address = ("127.0.0.1", 0),
+    def __init__(self, name: str, sysid: int, compid: int, *, local: Address | socket.socket = ("127.0.0.1", 0),
                  remote: Address | None = None, learn_peer: bool = True, tap: Tap | None = None):
         self.name = name
         self.sock = bind_udp(local, name)
@@ -114,6 +127,7 @@ class UdpLink:
         self._poll = select.poll()
         self._poll.register(self.sock, select.POLLIN)
         self.sent = self.received = self.bad = 0
+        self.last_datagrams = 0
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -174,54 +188,38 @@ class UdpLink:
         except (BlockingIOError, ConnectionRefusedError, OSError):
             pass  # a UDP peer that is not there yet; MAVLink is lossy by design
 
-    def wait(self, timeout: float, spin: float = 0.0, idle=None) -> bool:
-        """Wait until a datagram is readable or timeout seconds pass.
-
-        `idle()`, if given, is called first, again and again while nothing is readable and it returns True: deferred
-        work (logging) done in the time the peer computes. With `spin` > 0, then poll for that long, yielding the CPU
-        between polls: in lockstep the peer answers within microseconds, and waking a process that sleeps in select()
-        costs ~80 µs on a virtual machine.
-        """
-        if idle is not None:
-            started = time.perf_counter()
-            while not self._poll.poll(0):
-                if not idle():
-                    break
-            else:
-                return True
-            timeout -= time.perf_counter() - started
-        if spin > 0:
-            end = time.perf_counter() + min(spin, timeout)
-            poll = self._poll
-            while True:
-                if poll.poll(0):
-                    return True
-                if time.perf_counter() >= end:
-                    break
-                os.sched_yield()
-            timeout -= spin
-            if timeout <= 0:
-                return False
-        readable, _, _ = select.select([self.sock], [], [], max(timeout, 0.0))
+    def wait(self, timeout: float) -> bool:
+        """Block until a datagram is readable or timeout seconds pass; True if one is. A waiting process sleeps in
+        the kernel: on a busy machine the CPU it does not take is the one its peer needs (polling for the peer's
+        answer instead halved a quiet machine's round trip and made a loaded one's a hundred times longer)."""
+        readable, _, _ = select.select((self.sock,), (), (), max(timeout, 0.0))  # µs resolution (poll's is ms)
         return bool(readable)
 
-    def receive(self) -> list[tuple[object, Address]]:
-        """Every message waiting in the socket, decoded, with its sender."""
+    def receive(self, max_datagrams: int | None = None) -> list[tuple[object, Address]]:
+        """The messages waiting in the socket (in at most max_datagrams datagrams, if given), decoded, with their
+        sender."""
         out = []
-        while True:
+        taken = self.last_datagrams = 0  # last_datagrams: how many this call read
+        while max_datagrams is None or taken < max_datagrams:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return out
             except ConnectionRefusedError:
                 continue
+            taken += 1
+            self.last_datagrams = taken
             if self.learn_peer and self.remote is None:
                 self.remote = addr
             parser = self._parsers.get(addr)
             if parser is None:
-                parser = self._parsers[addr] = codec(self.mav.srcSystem, self.mav.srcComponent)
+                parser = self._parsers[addr] = self._new_parser()
+                while len(self._parsers) > PARSERS_KEPT:  # strangers by the thousand: the oldest parser goes
+                    del self._parsers[next(iter(self._parsers))]
             # one whole frame of a 250 Hz message, nothing half-parsed before it: the fast path gives pymavlink's result
-            fast = mavlink_fast.decode(data) if parser.buf_index == len(parser.buf) else None
+            # (unsigned frames only: with a key set every frame goes through the signature check)
+            fast = mavlink_fast.decode(data) if parser.buf_index == len(parser.buf) and \
+                self.mav.signing.secret_key is None else None
             if fast is not None:
                 messages = (fast,)
             else:
@@ -238,6 +236,27 @@ class UdpLink:
                 if self.tap:
                     self.tap(self.name, "in", msg.get_msgbuf(), msg)
                 out.append((msg, addr))
+        return out
+
+    def discard(self, max_datagrams: int) -> int:
+        """Read and drop up to max_datagrams waiting datagrams, unparsed; returns how many."""
+        dropped = 0
+        sock = self.sock
+        while dropped < max_datagrams:
+            try:
+                sock.recv(1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue
+            dropped += 1
+        return dropped
+
+    def _new_parser(self) -> mavlink.MAVLink:
+        """A parser for one sender; it shares the link's signing state (key, replay timestamps, counters)."""
+        parser = codec(self.mav.srcSystem, self.mav.srcComponent)
+        parser.signing = self.mav.signing
+        return parser
 
     def close(self) -> None:
         self.sock.close()

@@ -142,11 +142,23 @@ class Plant:
         self.model = PlantModel.build(airframe, environment)
         self.dt = 1.0 / rate_hz
         self.buffer = self.model.buffer(self.dt)
-        # views into the buffer, changed in place from here on; faults scale a rotor's thrust and torque
-        (_, self._constants, _, _, self._rotor_efficiency, _, _, _, self.x, self._rotor_input, self.contact, self.y,
-         _) = step.plant_views(self.buffer)
+        self._bind_views()
         self.steps = 0
         self.reset(self.model.resting_state() if environment.ground else self.model.initial_state())
+
+    _VIEWS = ("_constants", "_rotor_efficiency", "x", "_rotor_input", "contact", "y")
+
+    def _bind_views(self) -> None:
+        """Views into the buffer, changed in place from here on (faults scale a rotor's thrust and torque)."""
+        (_, self._constants, _, _, self._rotor_efficiency, _, _, _, self.x, self._rotor_input, self.contact, self.y,
+         _) = step.plant_views(self.buffer)
+
+    def __getstate__(self) -> dict:  # a copy (copy.deepcopy, pickle) has views into its own buffer
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     @property
     def time_s(self) -> float:

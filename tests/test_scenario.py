@@ -3,6 +3,7 @@ one line naming file, key and problem."""
 
 import re
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from quadsitl.errors import UserError
 from quadsitl.geodesy import GeoPoint
 from sitl.wind import Gust
 from tools.scenario import (CHECK_NAMES, FAILSAFES, BatterySag, Checks, Expectation, GcsLinkLoss, GpsLoss, MotorFailure,
-                            Scenario, Sensors, Wind, default_scenario, load_scenario)
+                            Sensors, Wind, default_scenario, load_scenario)
 
 EXAMPLES = Path(__file__).parent.parent / "examples"
 SQUARE_PLAN = EXAMPLES / "square.plan"
@@ -248,14 +249,27 @@ def test_not_toml_and_missing_file(folder):
         load_scenario(folder / "none.toml")
 
 
-def test_failsafe_names_are_the_autopilots():
-    """A scenario can only expect a failsafe the autopilot raises under that name."""
-    source = (Path(__file__).parent.parent / "autopilot" / "failsafe.py").read_text()
-    assert set(re.findall(r'self\._check\("(\w+)"', source)) == set(FAILSAFES)
+def test_a_scenario_expects_each_failsafe_by_the_name_the_autopilot_reports(folder):
+    """Each failsafe's start, as the autopilot announces it, gives the name a scenario expects it by."""
+    from autopilot.failsafe import Action, Failsafe, announcement
+    from tools.simulation import failsafe_name
+
+    for kind in Failsafe:
+        expected = load_scenario(scenario_file(folder, f'[expect]\noutcome = "failsafe"\nfailsafe = "{kind}"\n'))
+        assert failsafe_name(announcement(kind, " (detail: 12%)", Action.RETURN)) == expected.expect.failsafe
+    assert len(FAILSAFES) == len(set(FAILSAFES)) == 7
 
 
 def test_check_names_cover_every_check():
     assert set(Checks().enabled()) | {"time"} == set(CHECK_NAMES)
     every = Checks(max_total_time_s=100.0)
     assert every.enabled() == CHECK_NAMES
-    assert isinstance(default_scenario(), Scenario)
+
+
+
+def test_the_default_scenario_is_an_empty_scenario_file(folder):
+    """`mission run FILE` without a scenario flies what an empty scenario file gives: every default, the same."""
+    empty = load_scenario(scenario_file(folder, "", "square.toml"))
+    default = default_scenario(folder / "square.plan")
+    assert default.name == empty.name == "square"
+    assert replace(default, path=empty.path, text=empty.text, mission_path=empty.mission_path) == empty

@@ -148,3 +148,21 @@ def test_the_plants_frame_has_the_stated_noise():
     c = s.imu_config
     np.testing.assert_allclose(white[:3], c.accel_noise_density * math.sqrt(c.rate_Hz), rtol=0.1)
     np.testing.assert_allclose(white[3:], c.gyro_noise_density * math.sqrt(c.rate_Hz), rtol=0.1)
+
+
+def test_a_copy_of_the_plant_and_its_sensors_flies_on_its_own():
+    """sitl.hil's prepare() compiles on a deep copy: the copy's views are into its own buffers, the original is
+    untouched."""
+    import copy
+
+    plant = _tumbling_plant()
+    s = SensorSuite({}, DEFAULT_HOME, np.random.default_rng(0), noise=False)
+    x0 = plant.x.copy()
+    plant2, s2 = copy.deepcopy((plant, s))
+    frame = s2.frame_stepper(plant2, 4)(np.zeros(3), 4000)
+    assert plant.steps == 0 and plant2.steps == 4
+    np.testing.assert_array_equal(plant.x, x0)
+    assert not np.array_equal(plant2.x, x0)
+    np.testing.assert_allclose(frame.gyro, plant2.body_rates, atol=1e-12)
+    np.testing.assert_allclose(frame.accel, plant2.specific_force_body, atol=1e-12)
+    assert s2.field_ned == s.field_ned

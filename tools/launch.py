@@ -54,16 +54,6 @@ def free_udp_port(host: str = HOST) -> int:
     raise OSError(f"no free UDP port on {host} in {FREE_PORT_RANGE.start}..{FREE_PORT_RANGE.stop - 1}")
 
 
-def local_port_or_any(port: int, host: str = HOST) -> int:
-    """The conventional local port if it is free, else 0 (any): the peer replies to whichever we send from."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return 0
-    return port
-
-
 def check_udp_port_free(port: int, what: str, host: str = HOST) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:
@@ -102,6 +92,7 @@ class VehicleSpec:
     autopilot_args: list[str] = field(default_factory=list)
     quiet: bool = False
     stats_file: str | None = None
+    signing_key: str | None = None  # --signing-key of the autopilot: PASSPHRASE, 64 hex digits or @FILE
 
     @property
     def ports(self) -> InstancePorts:
@@ -152,6 +143,8 @@ class VehicleSpec:
             cmd.append("--no-log-hil")  # the plant logs the link between them: once per vehicle, where it has time
         if self.quiet:
             cmd.append("--quiet")
+        if self.signing_key:
+            cmd += ["--signing-key", self.signing_key]
         return cmd + self.autopilot_args
 
     def _log_args(self) -> list[str]:
@@ -189,15 +182,19 @@ class VehicleProcesses:
                 return name, code
         return None
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 15.0) -> None:
+        """SIGTERM to each (a process that is stopping already ignores it), then wait: a process finishes its log
+        before it exits. One that has not within `timeout` is killed, and said to be."""
         for _, proc in self.processes:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout
-        for _, proc in self.processes:
+        for name, proc in self.processes:
             try:
                 proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                print(f"quadsitl: vehicle instance {self.spec.instance}: the {name} did not stop within {timeout:g} s;"
+                      " killing it", file=sys.stderr, flush=True)
                 proc.kill()
                 proc.wait()
 

@@ -11,6 +11,7 @@ call per block, not several per sample); `sense` returns which columns it used u
 
 from __future__ import annotations
 
+import datetime
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -192,7 +193,8 @@ class SensorSuite:
     reading is the truth, the GPS still at its rate and latency)."""
 
     def __init__(self, sensor_tables: dict, home: GeoPoint, rng: np.random.Generator, noise: bool = True,
-                 where: str = "sensors", noise_scale: float = 1.0):
+                 where: str = "sensors", noise_scale: float = 1.0, date: datetime.date | None = None):
+        """date: the simulation date, for the earth's field at home (default today UTC)."""
         def cfg(cls, key):
             return scaled(config_from_table(cls, sensor_tables.get(key, {}), f"{where}.{key}"), noise_scale)
 
@@ -209,8 +211,8 @@ class SensorSuite:
         self._gps_last_us = 0
 
         self.buffer = np.zeros(BUFFER_SIZE)
-        st, c, self._rows, self._out, blocks = sensor_views(self.buffer)
-        self._blocks = blocks.reshape((BLOCK, N_COLS))  # a view, for the refills
+        self._bind_views()
+        st, c, _, _, _ = sensor_views(self.buffer)
         i, b, m = self.imu_config, self.baro_config, self.mag_config
         st[GYRO_BIAS:GYRO_BIAS + 3] = turn_on_bias(imu_rng, 3, i.gyro_turn_on_bias)
         st[ACCEL_BIAS:ACCEL_BIAS + 3] = turn_on_bias(imu_rng, 3, i.accel_turn_on_bias)
@@ -224,7 +226,7 @@ class SensorSuite:
             c[BARO_WALK] = b.pressure_random_walk
             c[P_SIGMA] = white_sigma(b.pressure_noise_density, b.rate_Hz)
             c[T_SIGMA] = white_sigma(b.temperature_noise_density, b.rate_Hz)
-        c[FIELD:FIELD + 3] = field_ned_gauss(home.lat_deg, home.lon_deg, home.alt_m)
+        c[FIELD:FIELD + 3] = field_ned_gauss(home.lat_deg, home.lon_deg, home.alt_m, date)
         c[HOME_ALT] = home.alt_m
         c[MAG_PERIOD], c[BARO_PERIOD] = _period_us(m.rate_Hz), _period_us(b.rate_Hz)
         c[GPS_PERIOD] = _period_us(self.gps_config.rate_Hz)
@@ -233,7 +235,23 @@ class SensorSuite:
                          (BARO_COL, baro.NOISE_WIDTH, baro_rng)]
         self._refill(7)
 
+    def _bind_views(self) -> None:
+        _, _, self._rows, self._out, blocks = sensor_views(self.buffer)
+        self._blocks = blocks.reshape((BLOCK, N_COLS))  # a view, for the refills
+
+    def __getstate__(self) -> dict:  # a copy (copy.deepcopy, pickle) has views into its own buffer
+        return {k: v for k, v in self.__dict__.items() if k not in ("_rows", "_out", "_blocks")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
+
     # --- the suite's state, for reading ---------------------------------------------------------------------------
+    @property
+    def field_ned(self) -> tuple[float, float, float]:
+        """The earth's field at home (gauss, NED) that the magnetometer measures."""
+        return tuple(self.buffer[N_STATE + FIELD:N_STATE + FIELD + 3].tolist())
+
     @property
     def accel_bias(self) -> np.ndarray:
         return self.buffer[ACCEL_BIAS:ACCEL_BIAS + 3]
