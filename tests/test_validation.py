@@ -47,3 +47,17 @@ def test_validate_cli_bad_argument_is_one_line_exit_2():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "no scenario matches" in proc.stderr
+
+
+def test_the_readable_reference_passes_seed_cases(tmp_path):
+    """NUMBA_DISABLE_JIT=1: the same model source run as plain Python passes the seed cases it has time for."""
+    import os
+
+    out = tmp_path / "rows.json"
+    proc = subprocess.run([sys.executable, "-m", "tools", "validate", "--only", "seed000_free_fall", "--only",
+                           "seed000_roll", "--only", "seed002_motor", "--no-plots", "--no-log", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "NUMBA_DISABLE_JIT": "1"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = json.loads(out.read_text())
+    assert len(rows) >= 10 and all(r["pass"] for r in rows)
+    assert {r["scenario"] for r in rows} == {"seed000_free_fall", "seed000_roll", "seed002_motor"}
