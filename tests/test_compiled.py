@@ -68,3 +68,26 @@ def test_the_plant_kernel_depends_on_every_stage_and_constant_file():
              "sitl/state.py", "sitl/step.py", "sitl/sensors/base.py", "sitl/sensors/imu.py", "sitl/sensors/mag.py",
              "sitl/sensors/baro.py", "sitl/sensors/suite.py", "quadsitl/atmosphere.py"]
     assert {str(root / n) for n in names} <= cache.files
+
+
+def test_the_plant_kernel_compiles_for_one_signature():
+    """Plant.step (still air or a wind), the sensors' frame stepper and sample_plant all call sitl.step.frame with
+    the same argument types: one compiled version, one compile on a cold start."""
+    import numpy as np
+
+    import sitl.step
+    from quadsitl.geodesy import DEFAULT_HOME
+    from sitl.airframe import load_airframe
+    from sitl.sensors import SensorSuite
+    from sitl.vehicle import Plant
+
+    if not hasattr(sitl.step.frame, "signatures"):
+        pytest.skip("NUMBA_DISABLE_JIT: nothing is compiled")
+    airframe = load_airframe("default")
+    plant = Plant(airframe)
+    plant.step(3)
+    plant.step(np.int64(2), wind_ned=np.array([1.0, 2.0, 0.0]))
+    suite = SensorSuite(airframe.sensors, DEFAULT_HOME, np.random.default_rng(0))
+    suite.sample_plant(0, plant)
+    suite.frame_stepper(plant, 4)(np.zeros(3), 4000)
+    assert len(sitl.step.frame.signatures) == 1, sitl.step.frame.signatures
