@@ -275,3 +275,32 @@ def test_a_cold_start_shows_the_vehicle_at_once_and_says_it_is_compiling(tmp_pat
     assert first < ready and first < 20.0, (first, ready)
     assert "compiling the physics kernels" in out and "compiling the estimator and control kernels" in out, out
     assert up.returncode == 0 and "Traceback" not in out, out
+
+
+def test_a_starved_autopilot_slows_the_simulation_and_the_vehicle_holds(tmp_path):
+    """At ×1, the autopilot gets 40 ms of CPU in every 240 (SIGSTOP/SIGCONT) for 6 s: the frames wait for it, so the
+    vehicle holds its hover point, and the plant says it fell behind the wall clock."""
+    from tools.simulation import Simulation
+
+    with Simulation(lockstep=False, speed=1.0, seed=4, script="arm; takeoff 5; hold 1000") as sim:
+        sim.wait_statustext("script: hold 1000", timeout=60)
+        sim.sleep(2.0)
+        hover, t0 = sim.position, sim.sim_time
+        autopilot = sim._run.processes.autopilot
+        end = time.monotonic() + 6.0
+        try:
+            while time.monotonic() < end:
+                time.sleep(0.04)
+                autopilot.send_signal(signal.SIGSTOP)
+                time.sleep(0.2)
+                autopilot.send_signal(signal.SIGCONT)
+                sim.pump(0.0)
+        finally:
+            autopilot.send_signal(signal.SIGCONT)
+        sim.sleep(1.0)
+        starved = [s for s in sim.truth if s.t >= t0]
+        worst = max(((s.n - hover.n) ** 2 + (s.e - hover.e) ** 2 + (s.d - hover.d) ** 2) ** 0.5 for s in starved)
+        text = sim.output_text()
+    assert worst < 1.0, worst
+    assert "cannot keep up, so simulation time falls behind the wall clock" in text, text
+    assert sim.plant_stats["link_losses"] == 0, sim.plant_stats
