@@ -57,7 +57,8 @@ def source_stamp(files) -> tuple:
 
 def kernel(*modules: ModuleType):
     """Decorator: the process's compiled entry point, cached on disk for as long as its own file, every stage
-    function's file and the files of `modules` (whose constants it reads) are unchanged."""
+    function's file and the files of `modules` (others whose constants it reads) are unchanged. Apply it after
+    importing every module whose stage functions the kernel calls."""
 
     def wrap(fn):
         dispatcher = numba.njit(cache=True, **JIT_OPTIONS)(fn)

@@ -25,12 +25,9 @@ from __future__ import annotations
 
 from collections import namedtuple
 
-from quadsitl import atmosphere
 from quadsitl.compiled import borrow, kernel, stage
 from sitl import battery, body, electrics, environment, rotor, state
 from sitl.environment import LIFTOFF_CLEARANCE_M, MAX_PENETRATION_M
-from sitl.sensors import base as sensor_base
-from sitl.sensors import suite as sensor_suite
 from sitl.sensors.suite import sense
 from sitl.state import CONTACT_SIZE, OUTPUT_ROTOR0, ROTOR0
 
@@ -218,8 +215,8 @@ def constrain(x, n, c, contacts, contact, t, sink_rate):
         contact[0] = 0.0
 
 
-# what the compiled frame reads besides the stage functions' files: the constants of these modules
-@kernel(state, environment, battery, atmosphere, sensor_base, sensor_suite)
+# the kernel's cache follows the files of every stage function, and of state.py, whose constants it reads too
+@kernel(state)
 def frame(plant_buf, wind, n_steps, t0, sensor_buf, t_us):
     """The plant process's one compiled call: n_steps physics steps from sim time t0 s with the plant's rotor input
     and wind (m/s, NED) held, then, if sensor_buf is not empty, the sensor suite's sample of the new state at t_us
