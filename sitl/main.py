@@ -63,7 +63,7 @@ def build_server(args: argparse.Namespace):
     from sitl.airframe import load_airframe
     from sitl.environment import Environment
     from sitl.hil import HilConfig, HilServer
-    from sitl.sensors.fast import FastSensorSuite
+    from sitl.sensors import SensorSuite
     from sitl.vehicle import Plant
     from sitl.wind import DrydenWind
 
@@ -86,7 +86,7 @@ def build_server(args: argparse.Namespace):
     sensor_rng, wind_rng = rng.spawn(2)
     try:
         plant = Plant(airframe, Environment(), rate_hz=args.physics_rate)
-        sensors = FastSensorSuite(airframe.sensors, args.home, sensor_rng,
+        sensors = SensorSuite(airframe.sensors, args.home, sensor_rng,
                                   noise=not args.no_noise and args.noise_scale > 0, where=f"{airframe.path}: sensors",
                                   noise_scale=args.noise_scale, date=args.date)
         config = HilConfig(
