@@ -271,7 +271,7 @@ def test_a_hovering_vehicle_survives_a_flood_of_hostile_ground_input():
         hover = sim.position
         gcs_port = next(iter(sim.mav.clients))
         api_port = api_listener.recvfrom(65535)[1]
-        rss_before = _rss_kib(sim._procs.autopilot.pid)
+        rss_before = _rss_kib(sim._run.processes.autopilot.pid)
         sim.heartbeats.clear()
         rng = random.Random(16)
         senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(64)]  # many strangers
@@ -315,7 +315,7 @@ def test_a_hovering_vehicle_survives_a_flood_of_hostile_ground_input():
                 exited = sim.processes_exited()
                 assert not exited, f"{kind}: the {exited[0]} exited\n{sim.output_text()}"
         sim.sleep(2.0)
-        rss_after = _rss_kib(sim._procs.autopilot.pid)
+        rss_after = _rss_kib(sim._run.processes.autopilot.pid)
         p = sim.position
         deviation = max(deviation, math.dist((p.n, p.e, p.d), (hover.n, hover.e, hover.d)))
         gaps = [b - a for a, b in zip(sim.heartbeats, sim.heartbeats[1:])]

@@ -65,7 +65,7 @@ def test_signed_frames_only_obeyed_and_every_frame_signed():
         signing = sim.mav.mav.signing
         # everything the vehicle sent verified with the key (pymavlink drops what does not), and it sent plenty
         assert signing.goodsig_count > 50 and signing.badsig_count == 0 and signing.unsigned_count == 0
-        state = Path(sim._state)
+        state = Path(sim._run.state_dir)
         kept = state / "signing-instance0.json"
         assert stat.S_IMODE(os.stat(kept).st_mode) == 0o600 and key.hex() in kept.read_text()
 
