@@ -144,7 +144,11 @@ class Simulation(Commands, Waits):
             self.ground.heartbeat_if_due()
         # the truth first, again before each ground message: behind a backlog of telemetry, sim_time would otherwise
         # be the time the backlog started, not the time each message came in
+        self.ground.on_message = self._on_message
         self.ground.take(before_each=self.truth_stream.take)
+
+    def _on_message(self, msg) -> None:
+        """Every message the vehicle sends the ground station, as it arrives: a hook for subclasses."""
 
     def collect(self, kind: str) -> list:
         """From now on keep every `kind` message in the returned list (not just the latest)."""

@@ -60,6 +60,7 @@ class GroundLink:
         self._chunks: dict[int, list[str]] = {}
         self._seen: dict[str, object] = {}
         self._heartbeat_due = 0.0
+        self.on_message: Callable[[object], None] | None = None  # sees every message of the vehicle's (subclasses)
 
     def connect(self, gcs_port: int, sysid: int) -> None:
         """Listen where the autopilot sends its GCS telemetry; take only what system `sysid` sends."""
@@ -91,6 +92,8 @@ class GroundLink:
             if stamp is not None:
                 self._stamp(stamp / 1000.0)
             self._note(kind, msg)
+            if self.on_message is not None:
+                self.on_message(msg)
 
     def _stamp(self, t: float) -> None:
         if t - self.link_time > TELEMETRY_GAP_S and self.link_time > 0:
