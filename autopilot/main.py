@@ -11,7 +11,6 @@ import sys
 import time
 
 from quadsitl import options
-from quadsitl.mavlink import idle_step
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
@@ -88,7 +87,6 @@ class Autopilot:
         self._unused_controls = (0.0,) * (16 - self.n)
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
-        self.idle_hooks = []  # deferred work (logging): hook() does one piece, True if it did any
         self._gcs_due_us = None  # the frame whose ground-link update is still to do
         self.load = 0.0  # share of wall time spent computing frames (SYS_STATUS.load)
         self.first_frame_cpu: float | None = None
@@ -255,7 +253,7 @@ class Autopilot:
         return True
 
     def _idle(self) -> bool:
-        """One piece of deferred work (the frame's ground-link update first, then logging); False when none is left.
+        """One piece of deferred work (the frame's ground-link update, then telemetry); False when none is left.
 
         The answer to the plant leaves first; what does not change it waits for the time the plant steps, so in
         lockstep it adds nothing to the frame."""
@@ -263,7 +261,7 @@ class Autopilot:
             return True
         if self.gcs is not None and self.gcs.send_next():
             return True
-        return idle_step(self.idle_hooks)
+        return False
 
     def run(self) -> None:
         hello_at = 0.0
@@ -361,10 +359,8 @@ def _window(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.process import settle_heap
-    from quadsitl.stopping import stop_on_signals
-
-    from quadsitl.log.recorders import attach_autopilot_log
+    from autopilot.recorder import attach_autopilot_log
+    from quadsitl.process import settle_heap, stop_on_signals
 
     autopilot = build_autopilot(args)
     stop_on_signals()

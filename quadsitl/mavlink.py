@@ -19,7 +19,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl import mavlink_fast
 from quadsitl.errors import UserError
-from quadsitl.stopping import STOP
 
 Address = tuple[str, int]
 # (link name, "in"|"out", raw bytes, message or None: see send_values; mavlink_fast.decode(raw) gives it)
@@ -81,21 +80,6 @@ def bind_udp(address: Address, what: str) -> socket.socket:
     sock.setblocking(False)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
     return sock
-
-
-def idle_step(hooks) -> bool:
-    """Do one piece of deferred work from the first of `hooks` that has any (each hook() returns True if it did).
-    A Ctrl-C or SIGTERM that comes during it stops the process at its end (quadsitl.stopping)."""
-    STOP.holding = True
-    try:
-        for hook in hooks:
-            if hook():
-                return True
-        return False
-    finally:
-        STOP.holding = False
-        if STOP.pending:
-            STOP.raise_pending()
 
 
 class UdpLink:
@@ -178,7 +162,7 @@ class UdpLink:
         """Wait until a datagram is readable or timeout seconds pass.
 
         `idle()`, if given, is called first, again and again while nothing is readable and it returns True: deferred
-        work (logging) done in the time the peer computes. With `spin` > 0, then poll for that long, yielding the CPU
+        work (the autopilot's ground links) done in the time the peer computes. With `spin` > 0, then poll for that long, yielding the CPU
         between polls: in lockstep the peer answers within microseconds, and waking a process that sleeps in select()
         costs ~80 µs on a virtual machine.
         """

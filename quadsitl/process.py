@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from types import ModuleType
 from typing import Callable
@@ -24,6 +25,20 @@ def settle_heap() -> None:
     gc.collect()
     gc.freeze()
     gc.set_threshold(*GC_THRESHOLDS)
+
+
+def stop_on_signals() -> None:
+    """SIGINT (Ctrl-C) and SIGTERM stop the process as Ctrl-C does: KeyboardInterrupt in the main thread, once. Both
+    are ignored from then on, so that a second Ctrl-C (or `up`'s SIGTERM after a terminal's Ctrl-C reached the whole
+    process group) cannot cut the way out short: the `finally` blocks stop the loops and finish the logs."""
+
+    def stop(signum, frame):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, stop)
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -8,6 +8,7 @@ from pathlib import Path
 from quadsitl.errors import UserError
 
 DEFAULT_LOG_DIR = Path("logs")
+RUN_STAMP_ENV = "QUADSITL_RUN_STAMP"  # set by `quadsitl up`, so both processes' files share one name
 
 
 def utc_stamp() -> str:

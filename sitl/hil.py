@@ -27,7 +27,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl.geodesy import GeoPoint
-from quadsitl.mavlink import Address, UdpLink, idle_step
+from quadsitl.mavlink import Address, UdpLink
 from quadsitl.rotations import quat_to_dcm
 from sitl.sensors import SensorSuite
 from sitl.vehicle import Plant
@@ -112,7 +112,6 @@ class HilServer:
                             remote=config.peer, learn_peer=config.peer is None, tap=tap)
         self.observers = UdpLink("truth", config.sysid, PLANT_COMPID) if config.observers else None
         self.frame_hooks: list = []  # called once per frame as hook(server, sensor frame), before the physics step
-        self.idle_hooks: list = []  # deferred work (logging): hook() does one piece, True if it did any
         self.sent_us: int | None = None  # the time of the last frame sent (see run)
         physics_rate = 1.0 / plant.dt
         ratio = physics_rate / config.hil_rate_hz
@@ -274,10 +273,6 @@ class HilServer:
         return True
 
     # --- the loop ------------------------------------------------------------------------------------------------
-    def idle(self) -> bool:
-        """One piece of deferred work (logging); False when there is none."""
-        return idle_step(self.idle_hooks)
-
     def _lose_link(self, why: str) -> None:
         if not self.lost:
             self.lost = True
@@ -314,7 +309,7 @@ class HilServer:
                 # handshake: the peer may have come up after our first frame; resend it unchanged
                 self.link.send_bytes(frame_bytes)
                 resend_at = now + HANDSHAKE_RESEND_S
-            self.link.wait(min(0.005, max(resend_at - now, 0.0)), spin=LOCKSTEP_SPIN_S, idle=self.idle)
+            self.link.wait(min(0.005, max(resend_at - now, 0.0)), spin=LOCKSTEP_SPIN_S)
 
     def run(self) -> HilStats:
         c, stats = self.c, self.stats
@@ -356,8 +351,6 @@ class HilServer:
                     speed = c.speed if not c.lockstep else 1.0
                     target = pace_origin[0] + (self.time_us - pace_origin[1]) * 1e-6 / speed
                     now = time.monotonic()
-                    while target > now and self.idle():  # deferred work first, in the time the pace leaves
-                        now = time.monotonic()
                     if target > now:
                         time.sleep(target - now)
                         now = time.monotonic()

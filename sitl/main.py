@@ -120,10 +120,8 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.process import settle_heap
-    from quadsitl.stopping import stop_on_signals
-
-    from quadsitl.log.recorders import attach_plant_log
+    from quadsitl.process import settle_heap, stop_on_signals
+    from sitl.recorder import attach_plant_log
 
     server = build_server(args)
     stop_on_signals()

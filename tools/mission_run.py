@@ -431,7 +431,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
     from quadsitl.log import live
-    from quadsitl.log.recorders import RERUN_ENV
+    from quadsitl.log.live import RERUN_ENV
 
     view = live.RunView(args, label="quadsitl mission") if live.wants_view(args) else None
     if view:  # both processes of the flight stream to the viewer (or their parts of --rerun-save) through the env

@@ -63,10 +63,10 @@ def _specs(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.stopping import stop_on_signals
+    from quadsitl.process import stop_on_signals
 
     from tools.launch import VehicleProcesses, describe_exit
-    from quadsitl.log.recorders import RERUN_ENV
+    from quadsitl.log.live import RERUN_ENV
     from quadsitl.ports import HOST
 
     specs = _specs(args)
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_view(args: argparse.Namespace):
     """Name both processes' logs alike, and start the rerun viewer they share if asked to (see quadsitl.log.live)."""
     from quadsitl.log import live
-    from quadsitl.log.recorders import RUN_STAMP_ENV
+    from quadsitl.runs import RUN_STAMP_ENV
     from quadsitl.runs import utc_stamp
 
     os.environ[RUN_STAMP_ENV] = utc_stamp()

@@ -26,6 +26,7 @@ from quadsitl.errors import UserError
 
 HOST = "127.0.0.1"
 DEFAULT_VIEWER_PORT = 9876
+RERUN_ENV = "QUADSITL_RERUN"  # set by `quadsitl up --rerun*`: JSON {"url", "recording_id"} of the live view
 
 
 def add_arguments(p: argparse.ArgumentParser, save_help: str = "write the live view to a rerun recording") -> None:

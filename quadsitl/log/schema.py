@@ -1,13 +1,13 @@
 """Every channel of a flight log and its protobuf schema, defined once here as a table.
 
-The table builds the protobuf descriptors at import (no protoc step), the message classes the recorders fill, the
+The table builds the protobuf descriptors at import (no protoc step), the message classes the logger fills, the
 FileDescriptorSet stored with each channel (so Foxglove, rerun and `mcap` readers decode it with no other file), and the
 channel reference in docs/log-format.md (`python -m quadsitl.log.schema --markdown`).
 
 Conventions: the MCAP log time of every message is simulation time in ns; every message also carries `time_us`,
 simulation time in µs. Positions are local NED around home (m), body axes FRD, quaternions (w, x, y, z) rotate body
 vectors into NED; SI units unless a field's name says otherwise. Integers of our own messages are fixed-width
-(fixed64, fixed32, sfixed32), so that a per-frame record packs in one struct (quadsitl.log.flat). A list field `[n]`
+(fixed64, fixed32, sfixed32), as earlier logs have them. A list field `[n]`
 has one entry per rotor, in airframe order. MAVLink messages get a schema each, generated from pymavlink's definitions
 (see `mavlink_schema`).
 """

@@ -1,13 +1,10 @@
-"""`FlightLog`: one MCAP file, written by one process, that survives being killed.
+"""`FlightLog`: one MCAP file on the `mcap` library's Writer, protobuf channels, zstd chunks; and what every log holds.
 
-zstd chunks of at most CHUNK_BYTES (written by `LeanWriter`, see mcap_writer.py), and every FLUSH_S of wall time the
-open chunk is closed (in pieces, in the process's idle time: milliseconds) and the file flushed, so a process killed
-with SIGKILL loses at most that much; `quadsitl.log.reader` recovers the rest. `close()` (normal exit,
-Ctrl-C, SIGTERM) writes the summary and the index.
-
-Channels are protobuf: `channel(topic, schema)` registers one and returns a small object whose `write(t_us, message)`
-serializes and appends. MAVLink messages go to `/mavlink/LINK/DIR/NAME`, one channel per message type, registered on
-first sight (`mavlink(...)`).
+The logger process (quadsitl/log/logger.py) is its only writer: it flushes (closes the open chunk and hands it to the
+OS) every FLUSH_SIM_S of simulation time in the records and at least every FLUSH_WALL_S of wall time, so that a
+logger killed with SIGKILL loses at most about that much; `quadsitl.log.reader` recovers the rest. `close()` writes the
+summary and the indexes. Schemas are the protobuf message classes' own FileDescriptorSets
+(mcap_protobuf.schema.register_schema), so `mcap`'s reader, Foxglove and rerun decode every channel from the file.
 """
 
 from __future__ import annotations
@@ -18,17 +15,15 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Callable
 
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
 
-from quadsitl import __version__, mavlink_fast
-from quadsitl.errors import UserError
-from quadsitl.log.mcap_writer import LeanWriter
-from quadsitl.log.mavlink_record import RecordEncoder
-from quadsitl.log.schema import schemas
+from quadsitl import __version__
 
 CHUNK_BYTES = 256 * 1024
-FLUSH_S = 0.5  # wall seconds between forced flushes: the most a SIGKILL can take away
+FLUSH_SIM_S = 0.5  # simulation seconds between flushes: what a SIGKILL of the logger can take away in lockstep
+FLUSH_WALL_S = 1.0  # and wall seconds, for runs slower than real time
 PROFILE = "quadsitl"
 
 
@@ -52,155 +47,45 @@ def git_revision() -> str:
         return ""
 
 
-def _foxglove_descriptor_set(message_class) -> bytes:
-    from google.protobuf import descriptor_pb2
-
-    fds = descriptor_pb2.FileDescriptorSet()
-    seen: set[str] = set()
-
-    def add(fd):
-        if fd.name in seen:
-            return
-        seen.add(fd.name)
-        for dep in fd.dependencies:
-            add(dep)
-        fds.file.add().ParseFromString(fd.serialized_pb)
-
-    add(message_class.DESCRIPTOR.file)
-    return fds.SerializeToString()
-
-
-class Channel:
-    """One registered topic: write(t_us, message) appends it at simulation time t_us."""
-
-    __slots__ = ("log", "id", "topic", "count", "_add")
-
-    def __init__(self, log: "FlightLog", channel_id: int, topic: str):
-        self.log, self.id, self.topic, self.count = log, channel_id, topic, 0
-        self._add = log.writer.add_message
-
-    def write(self, t_us: int, message) -> None:
-        self.write_bytes(t_us, message.SerializeToString())
-
-    def write_bytes(self, t_us: int, data: bytes) -> None:
-        t_ns = t_us * 1000
-        self.count += 1
-        self._add(self.id, t_ns, data, t_ns, self.count)
-        log = self.log
-        if time.monotonic() >= log._flush_at:
-            log.flush_soon()
-
-
 class FlightLog:
-    def __init__(self, path: Path, metadata: dict[str, str], writer_class=LeanWriter):
-        """writer_class: LeanWriter, or mcap.writer.Writer (the reference; same interface, slower)."""
-        self.path = Path(path)
-        try:
-            self.file = open(self.path, "wb")
-        except OSError as exc:
-            raise UserError(f"log file {str(self.path)!r}: cannot create it ({exc.strerror})") from None
-        self.writer = writer_class(self.file, chunk_size=CHUNK_BYTES)
+    """One MCAP file: channel(topic, message class) registers a channel, write(channel, t_us, bytes) appends."""
+
+    def __init__(self, file, metadata: dict[str, str]):
+        """file: a binary file object, written from its current position (empty)."""
+        self.file = file
+        self.writer = Writer(file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self.writer.start(profile=PROFILE, library=f"quadsitl {__version__}")
         self.writer.add_metadata("quadsitl", metadata)
-        self.schemas = schemas()
         self._schema_ids: dict[str, int] = {}
-        self.channels: dict[str, Channel] = {}
-        self._mavlink: dict[tuple[str, str, int], tuple[Channel, RecordEncoder]] = {}
-        # the fast path's messages, once seen on a link and direction: (link, direction, msgid) → write(t_us, raw)
-        self._frame_writers: dict[tuple[str, str, int], Callable[[int, bytes], None]] = {}
-        self._encoders: dict[type, RecordEncoder] = {}
-        self._last_fields: tuple[object, bytes] = (None, b"")  # the last message recorded, its fields part
-        self._flush_at = time.monotonic() + FLUSH_S
+        self.counts: dict[int, int] = {}  # channel id → messages written (each message's sequence number)
         self.closed = False
         self.writer.flush()
 
-    # --- channels -----------------------------------------------------------------------------------------------
-    def _schema_id(self, name: str, data: bytes | None = None) -> int:
+    def channel(self, topic: str, message_class, metadata: dict[str, str] | None = None) -> int:
+        """Register topic with a protobuf message class (its schema once per class); returns the channel id."""
+        name = message_class.DESCRIPTOR.full_name
         sid = self._schema_ids.get(name)
         if sid is None:
-            sid = self._schema_ids[name] = self.writer.register_schema(
-                name, "protobuf", data if data is not None else self.schemas.descriptor_set(name))
-        return sid
-
-    def channel(self, topic: str, schema: str | type, metadata: dict[str, str] | None = None) -> Channel:
-        """Register topic with one of our schemas ('quadsitl.X', by name) or a Foxglove message class."""
-        if isinstance(schema, str):
-            sid = self._schema_id(schema)
-        else:
-            sid = self._schema_id(schema.DESCRIPTOR.full_name, _foxglove_descriptor_set(schema))
+            sid = self._schema_ids[name] = register_schema(self.writer, message_class)
         cid = self.writer.register_channel(topic, "protobuf", sid, metadata or {})
-        channel = self.channels[topic] = Channel(self, cid, topic)
-        return channel
+        self.counts[cid] = 0
+        return cid
 
-    def message(self, schema: str):
-        """A fresh protobuf message of one of our schemas, to fill and reuse."""
-        return self.schemas.message_class(schema)()
+    def write(self, channel_id: int, t_us: int, data: bytes) -> None:
+        """One message at simulation time t_us (the MCAP log and publish time, ns)."""
+        t_ns = t_us * 1000
+        n = self.counts[channel_id] = self.counts[channel_id] + 1
+        self.writer.add_message(channel_id, t_ns, data, t_ns, n)
 
-    def mavlink(self, t_us: int, link: str, direction: str, raw: bytes, msg) -> None:
-        """Record one MAVLink message: raw frame plus every decoded field, on /mavlink/LINK/DIR/NAME.
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self.writer.add_metadata(name, data)
 
-        The fast path's messages (mavlink_fast.CODECS) in MAVLink 2 frames are encoded from the frame's own bytes, so
-        msg may be None for them (UdpLink.send_values builds none); anything else from the pymavlink message."""
-        codec = None
-        if raw[0] == mavlink_fast.MAGIC_V2:
-            msgid = raw[7] | raw[8] << 8 | raw[9] << 16
-            write_frame = self._frame_writers.get((link, direction, msgid))
-            if write_frame is not None:
-                write_frame(t_us, raw)
-                return
-            codec = mavlink_fast.BY_ID.get(msgid)
-        cls = codec.cls if codec is not None else type(msg)
-        key = (link, direction, cls.id)
-        entry = self._mavlink.get(key)
-        if entry is None:
-            topic = f"/mavlink/{link}/{direction}/{cls.msgname}"
-            encoder = self._mavlink_encoder(cls)
-            sid = self._schema_id(f"mavlink.{cls.msgname}")
-            cid = self.writer.register_channel(topic, "protobuf", sid, {"link": link, "direction": direction,
-                                                                            "msgid": str(cls.id)})
-            entry = self._mavlink[key] = (Channel(self, cid, topic), encoder)
-            self.channels[topic] = entry[0]
-            if codec is not None:  # from now on through the frame writer, above
-                self._frame_writers[key] = write_frame = _frame_writer(entry[0], encoder)
-                write_frame(t_us, raw)
-                return
-        channel, encoder = entry
-        if msg is not self._last_fields[0]:  # the same message on the next link: its fields are encoded already
-            self._last_fields = (msg, encoder.encode_fields(msg))
-        channel.write_bytes(t_us, encoder.encode_with_fields(raw, self._last_fields[1]))
-
-    def _mavlink_encoder(self, cls) -> RecordEncoder:
-        """The record encoder of a MAVLink message type, one for every link and direction that carries it."""
-        encoder = self._encoders.get(cls)
-        if encoder is None:
-            self.schemas.mavlink_class(cls)  # builds the schema
-            encoder = self._encoders[cls] = RecordEncoder(cls)
-        return encoder
-
-    def prepare_mavlink(self, classes) -> None:
-        """Build the schemas and record encoders of these MAVLink message types now, before the frames: the first
-        record of a type costs ~1 ms, which a lockstep frame would otherwise pay (channels still appear when used)."""
-        for cls in classes:
-            self._mavlink_encoder(cls).prepare(from_frame_bytes=cls in mavlink_fast.CODECS)
-
-    # --- durability ---------------------------------------------------------------------------------------------
     def flush(self) -> None:
         """Close the open chunk and push it to the OS: what a SIGKILL from now on cannot take away."""
         self.writer.flush()
-        self._flush_at = time.monotonic() + FLUSH_S
-
-    def flush_soon(self) -> None:
-        """flush(), the chunk's closing done in pieces by idle_step() (a lean writer; the reference one flushes now)."""
-        getattr(self.writer, "flush_soon", self.writer.flush)()
-        self._flush_at = time.monotonic() + FLUSH_S
-
-    def idle_step(self) -> Callable[[], bool]:
-        """The deferred work of this log, as an idle hook: one piece of closing the last full chunk (LeanWriter.work)
-        per call; False when there is none (always, with the reference writer, which closes chunks at once)."""
-        return getattr(self.writer, "work", None) or (lambda: False)
 
     def close(self) -> None:
-        """Finish the file: the last chunk, the summary and the index."""
+        """Finish the file: the last chunk, the summary and the indexes."""
         if self.closed:
             return
         self.closed = True
@@ -208,15 +93,6 @@ class FlightLog:
             self.writer.finish()
         finally:
             self.file.close()
-
-
-def _frame_writer(channel: Channel, encoder: RecordEncoder) -> Callable[[int, bytes], None]:
-    """write(t_us, raw): the record of one MAVLink 2 frame of a fast-path message, from its bytes alone."""
-    write, encode = channel.write_bytes, encoder.encode_frame
-
-    def write_frame(t_us: int, raw: bytes) -> None:
-        write(t_us, encode(raw))
-    return write_frame
 
 
 def run_metadata(airframe, params: dict[str, float] | None, seed: int | None, process: str,

@@ -1,4 +1,4 @@
-"""What every sensor shares: a rate, a schedule in simulation time, and a bias that drifts."""
+"""What every sensor shares: a rate (its schedule in simulation time: quadsitl.schedule) and a bias that drifts."""
 
 from __future__ import annotations
 
@@ -23,21 +23,6 @@ def config_from_table(cls, table: dict, where: str):
     if config.rate_Hz <= 0:
         raise UserError(f"{where}.rate_Hz: must be > 0, got {config.rate_Hz:g}")
     return config
-
-
-class Schedule:
-    """Fires at a fixed rate in simulation time, never drifting with the caller's frame rate."""
-
-    def __init__(self, rate_hz: float):
-        self.period_us = int(round(1e6 / rate_hz))
-        self.next_us = 0
-
-    def due(self, time_us: int) -> bool:
-        if time_us < self.next_us:
-            return False
-        # skip whole periods if the caller is slower than the sensor, keep the phase
-        self.next_us += self.period_us * max(1, (time_us - self.next_us) // self.period_us + 1)
-        return True
 
 
 class NormalBlocks:

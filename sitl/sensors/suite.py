@@ -8,7 +8,8 @@ import numpy as np
 
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import field_ned_gauss
-from sitl.sensors.base import Schedule, config_from_table
+from quadsitl.schedule import Schedule
+from sitl.sensors.base import config_from_table
 from sitl.sensors.baro import Baro, BaroConfig
 from sitl.sensors.gps import Gps, GpsConfig, GpsSample
 from sitl.sensors.imu import Imu, ImuConfig

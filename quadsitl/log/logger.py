@@ -1,0 +1,363 @@
+"""`python -m quadsitl.log.logger`: the logger process. Reads records from its standard input (the pipe of
+quadsitl/log/pipe.py), builds the protobuf messages, writes the MCAP file (quadsitl/log/writer.py) and feeds the live
+rerun view (quadsitl/log/view.py).
+
+It runs beside the process that started it, on the other core: the frame loop there only hands bytes over. MAVLink
+frames are decoded with quadsitl.mavlink_fast's structs (the 250 Hz simulator messages, and the busiest telemetry) or
+pymavlink (everything else); our records are built from the fixed layouts the recorders declared. The file is
+finished when the pipe ends (the parent closed it, exited or was killed), and on SIGTERM once what is in the pipe has
+been read; SIGINT and SIGHUP are ignored (a terminal's Ctrl-C reaches the whole process group: the parent decides).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import struct
+import sys
+import time
+from importlib import import_module
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from quadsitl import mavlink_fast
+from quadsitl.log.pipe import DECLARE, HEADER
+from quadsitl.log.schema import mavlink_fields, schemas
+from quadsitl.log.writer import FLUSH_SIM_S, FLUSH_WALL_S, FlightLog
+
+READ_BYTES = 1 << 20
+DRAIN_QUIET_S = 0.5  # after SIGTERM: the pipe silent this long is its end
+TIMESTAMP = "google.protobuf.Timestamp"
+
+
+def message_class(schema: str):
+    """The protobuf class of one of our schemas ('quadsitl.X') or a Foxglove one ('foxglove.X')."""
+    package, _, name = schema.partition(".")
+    if package == "foxglove":
+        return getattr(import_module(f"foxglove_schemas_protobuf.{name}_pb2"), name)
+    return schemas().message_class(schema)
+
+
+# --- our records: messages from a record of doubles ----------------------------------------------------------
+def _convert(field) -> Callable:
+    """How a double becomes this field's value."""
+    f = field
+    if f.type == f.TYPE_BOOL:
+        return bool
+    if f.type in (f.TYPE_DOUBLE, f.TYPE_FLOAT):
+        return float
+    return int
+
+
+def _value(field, spec) -> Callable[[tuple, int], object]:
+    """value(v, t) of one field from its spec (see LogPipe.doubles_record): v the record's doubles, t its time."""
+    if isinstance(spec, str):
+        if spec != "@t":
+            return lambda v, t: spec
+        if field.message_type is not None and field.message_type.full_name == TIMESTAMP:
+            return lambda v, t: {"seconds": t // 1_000_000, "nanos": t % 1_000_000 * 1000}
+        return lambda v, t: t
+    if isinstance(spec, int):
+        convert = _convert(field)
+        return lambda v, t: convert(v[spec])
+    if isinstance(spec, list) and spec and isinstance(spec[0], dict):
+        items = [_message(field.message_type, s) for s in spec]
+        return lambda v, t: [item(v, t) for item in items]
+    if isinstance(spec, list):
+        convert = _convert(field)
+        if convert is float and spec and spec == list(range(spec[0], spec[0] + len(spec))):
+            part = slice(spec[0], spec[0] + len(spec))  # a run of doubles: a slice of the record
+            return lambda v, t: v[part]
+        return lambda v, t: [convert(v[i]) for i in spec]
+    if isinstance(spec, dict) and "@" in spec:
+        index, scale = spec["@"], float(spec.get("scale", 1.0))
+        return lambda v, t: v[index] * scale
+    if isinstance(spec, dict):
+        return _message(field.message_type, spec)
+    raise ValueError(f"field {field.full_name}: cannot take {spec!r}")
+
+
+def _message(descriptor, spec: dict) -> Callable[[tuple, int], dict]:
+    """kwargs(v, t): the constructor arguments of a message (descriptor) from a fields spec."""
+    fields = descriptor.fields_by_name
+    unknown = sorted(set(spec) - set(fields))
+    if unknown:
+        raise ValueError(f"{descriptor.full_name} has no field {unknown[0]!r}")
+    values = [(name, _value(fields[name], s)) for name, s in spec.items()]
+    return lambda v, t: {name: value(v, t) for name, value in values}
+
+
+# --- MAVLink records -------------------------------------------------------------------------------------------
+def _text(value) -> str:
+    """A char[] field as the record's string: pymavlink gives bytes or str (latin-1 keeps every byte)."""
+    return value if isinstance(value, str) else bytes(value).decode("latin-1")
+
+
+class MavlinkRecords:
+    """MAVLink frames → `mavlink.NAME` records (schema.mavlink_file_proto): the raw frame, its header, every field."""
+
+    def __init__(self):
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self._builders: dict[int, tuple] = {}  # msgid → (pymavlink class, protobuf class, build(raw))
+
+    def builder(self, raw: bytes) -> tuple | None:
+        """(pymavlink class, protobuf class, build(raw) → message or None) of a frame's message type; None if the
+        frame is neither MAVLink 2 nor 1, or of a type we do not know."""
+        if raw[0] == mavlink_fast.MAGIC_V2 and len(raw) > 9:
+            msgid = raw[7] | raw[8] << 8 | raw[9] << 16
+        elif raw[0] == mavlink.PROTOCOL_MARKER_V1 and len(raw) > 5:
+            msgid = raw[5]
+        else:
+            return None
+        entry = self._builders.get(msgid)
+        if entry is None:
+            cls = mavlink.mavlink_map.get(msgid)
+            if cls is None:
+                return None
+            pb = schemas().mavlink_class(cls)
+            codec = mavlink_fast.BY_ID.get(msgid)
+            entry = self._builders[msgid] = (cls, pb, self._fast(codec, pb) if codec else self._decoded(cls, pb))
+        return entry
+
+    def _fast(self, codec, pb) -> Callable[[bytes], object]:
+        """From a MAVLink 2 frame's own payload with the message's struct (quadsitl.mavlink_fast); a MAVLink 1 frame
+        through pymavlink."""
+        names, args, slow = codec.cls.fieldnames, codec.arg_getter, self._decoded(codec.cls, pb)
+
+        def build(raw: bytes):
+            if raw[0] != mavlink_fast.MAGIC_V2:
+                return slow(raw)
+            return pb(raw_frame=raw, src_system=raw[5], src_component=raw[6], packet_seq=raw[4],
+                      **dict(zip(names, args(codec.payload_values(raw)))))
+        return build
+
+    def _decoded(self, cls, pb) -> Callable[[bytes], object]:
+        """Through pymavlink's decoder (checks the CRC; None if the frame does not decode)."""
+        fields = [(name, kind == "string") for name, kind, _ in mavlink_fields(cls)]
+        decode = self.parser.decode
+
+        def build(raw: bytes):
+            try:
+                msg = decode(bytearray(raw))
+            except Exception:  # pymavlink raises on a frame it cannot decode
+                return None
+            header = msg.get_header()
+            values = {name: _text(getattr(msg, name)) if text else getattr(msg, name) for name, text in fields}
+            return pb(raw_frame=raw, src_system=header.srcSystem, src_component=header.srcComponent,
+                      packet_seq=header.seq, **values)
+        return build
+
+
+# --- the logger ------------------------------------------------------------------------------------------------
+def open_view(view: dict, process: str):
+    """The live rerun view a parent asked for: {"options": LiveOptions as a dict, "rotor_positions",
+    "max_speed_rad_s"}."""
+    from quadsitl.log.live import LiveOptions
+    from quadsitl.log.view import FlightView
+
+    return FlightView.open(LiveOptions(**view["options"]), view["rotor_positions"], view["max_speed_rad_s"],
+                           process=process)
+
+
+class Logger:
+    """The records of one stream, into a FlightLog and/or a live view."""
+
+    def __init__(self):
+        self.log: FlightLog | None = None
+        self.view = None
+        self.process = "logger"
+        self.handlers: dict[int, Callable[[int, bytes], None]] = {}
+        self.mavlink = MavlinkRecords()
+        self.records = self.undecodable = 0
+        self.dropped = {"dropped_batches": 0, "dropped_records": 0}
+        self.latest_us = 0
+        self.flush_due_us = int(FLUSH_SIM_S * 1e6)
+        self.flush_wall_at = time.monotonic() + FLUSH_WALL_S
+        self.unflushed = False
+        self._said: set[str] = set()
+
+    def say_once(self, what: str, text: str) -> None:
+        if what not in self._said:
+            self._said.add(what)
+            print(f"{self.process} logger: {text}", file=sys.stderr, flush=True)
+
+    # --- declarations -------------------------------------------------------------------------------------------
+    def declare(self, data: bytes) -> None:
+        decl = json.loads(data)
+        kind = decl["kind"]
+        if "start" in decl:
+            self._start(decl["start"])
+        elif "channel" in decl:
+            self.handlers[kind] = self._bytes_channel(**decl["channel"])
+        elif "doubles" in decl:
+            self.handlers[kind] = self._doubles(**decl["doubles"])
+        elif "mavlink" in decl:
+            self.handlers[kind] = self._mavlink_link(**decl["mavlink"])
+        elif "end" in decl:
+            self.dropped.update(decl["end"])
+
+    def _start(self, start: dict) -> None:
+        self.process = start["process"]
+        if start.get("fd") is not None:
+            self.log = FlightLog(os.fdopen(start["fd"], "wb"), start["metadata"])
+            self.path = start.get("path")
+        if start.get("view"):
+            try:
+                self.view = open_view(start["view"], self.process)
+            except Exception as exc:  # the flight goes on without its view
+                self.say_once("view", f"no live view ({type(exc).__name__}: {exc})")
+
+    def _viewed(self, topic: str) -> bool:
+        return self.view is not None and topic in self.view.handlers
+
+    def _bytes_channel(self, topic: str, schema: str) -> Callable[[int, bytes], None]:
+        cls = message_class(schema)
+        log, viewed = self.log, self._viewed(topic)
+        cid = log.channel(topic, cls) if log else None
+
+        def handle(t: int, data: bytes) -> None:
+            if cid is not None:
+                log.write(cid, t, data)
+            if viewed:
+                self.view.add(topic, t, cls.FromString(data))
+        return handle
+
+    def _doubles(self, size: int, messages: list[dict], flags: int | None) -> Callable[[int, bytes], None]:
+        unpack = struct.Struct(f"<{size}d").unpack
+        log = self.log
+        outputs = []
+        for m in messages:
+            cls = message_class(m["schema"])
+            topic, viewed = m["topic"], self._viewed(m["topic"])
+            cid = log.channel(topic, cls) if log else None
+            if cid is not None or viewed:
+                outputs.append((m.get("when", 0), cid, topic, viewed, cls, _message(cls.DESCRIPTOR, m["fields"])))
+
+        def handle(t: int, data: bytes) -> None:
+            v = unpack(data)
+            bits = int(v[flags]) if flags is not None else 0
+            for when, cid, topic, viewed, cls, kwargs in outputs:
+                if when and not bits & when:
+                    continue
+                msg = cls(**kwargs(v, t))
+                if cid is not None:
+                    log.write(cid, t, msg.SerializeToString())
+                if viewed:
+                    self.view.add(topic, t, msg)
+        return handle
+
+    def _mavlink_link(self, link: str, direction: str) -> Callable[[int, bytes], None]:
+        log, records = self.log, self.mavlink
+        channels: dict[int, int] = {}  # msgid → channel id
+
+        def handle(t: int, raw: bytes) -> None:
+            if log is None:
+                return
+            entry = records.builder(raw)
+            if entry is None:
+                raise ValueError("not a MAVLink frame of a known message")
+            cls, pb, build = entry
+            msg = build(raw)
+            if msg is None:
+                raise ValueError(f"a {cls.msgname} frame that does not decode")
+            cid = channels.get(cls.id)
+            if cid is None:
+                cid = channels[cls.id] = log.channel(f"/mavlink/{link}/{direction}/{cls.msgname}", pb,
+                                                     {"link": link, "direction": direction, "msgid": str(cls.id)})
+            log.write(cid, t, msg.SerializeToString())
+        return handle
+
+    # --- records ------------------------------------------------------------------------------------------------
+    def feed(self, buf: bytearray) -> int:
+        """Handle every whole record in buf; returns how many bytes that was."""
+        pos, end, size = 0, len(buf), HEADER.size
+        unpack, handlers = HEADER.unpack_from, self.handlers
+        latest = self.latest_us
+        while end - pos >= size:
+            length, kind, t = unpack(buf, pos)
+            start = pos + size
+            if end - start < length:
+                break
+            data = bytes(buf[start:start + length])
+            pos = start + length
+            if kind == DECLARE:
+                self.declare(data)
+                continue
+            self.records += 1
+            if t > latest:
+                latest = t
+            try:
+                handlers[kind](t, data)
+            except Exception as exc:  # one bad record costs that record
+                self.undecodable += 1
+                self.say_once(f"bad{kind}", f"a record it cannot use ({type(exc).__name__}: {exc}); counted in the "
+                                            "log's quadsitl_log metadata")
+        self.latest_us = latest
+        self.unflushed = True
+        if latest >= self.flush_due_us:
+            self.flush()
+        return pos
+
+    def flush(self) -> None:
+        if self.log is not None and self.unflushed:
+            self.log.flush()
+        self.unflushed = False
+        self.flush_due_us = self.latest_us + int(FLUSH_SIM_S * 1e6)
+        self.flush_wall_at = time.monotonic() + FLUSH_WALL_S
+
+    def finish(self, leftover: int) -> None:
+        """The last records, the summary: the file is whole."""
+        if self.log is not None:
+            stats = {"records": str(self.records), "undecodable_records": str(self.undecodable),
+                     "cut_bytes": str(leftover), **{k: str(v) for k, v in self.dropped.items()}}
+            self.log.add_metadata("quadsitl_log", stats)
+            self.log.close()
+        if self.view is not None:
+            self.view.close()
+
+    def run(self, fd: int = 0) -> None:
+        """Read the stream to its end (or, after SIGTERM, until it is quiet), then finish."""
+        terminated = []
+        wake_read, wake_write = os.pipe()
+        os.set_blocking(wake_read, False)
+        os.set_blocking(wake_write, False)
+        signal.set_wakeup_fd(wake_write)
+        signal.signal(signal.SIGTERM, lambda signum, frame: terminated.append(signum))
+        buf = bytearray()
+        while True:
+            quiet_s = DRAIN_QUIET_S if terminated else max(0.0, self.flush_wall_at - time.monotonic())
+            readable, _, _ = select.select([fd, wake_read], [], [], quiet_s)
+            if wake_read in readable:
+                os.read(wake_read, 64)
+            if fd in readable:
+                data = os.read(fd, READ_BYTES)
+                if not data:
+                    break  # the parent closed the pipe, exited or was killed
+                buf += data
+                del buf[:self.feed(buf)]
+            elif terminated and not readable:
+                break  # SIGTERM, and the pipe has been drained
+            if time.monotonic() >= self.flush_wall_at:
+                self.flush()
+        self.finish(len(buf))
+
+
+def main() -> int:
+    for sig in (signal.SIGINT, signal.SIGHUP):  # as LogPipe started us; and when started by hand
+        signal.signal(sig, signal.SIG_IGN)
+    logger = Logger()
+    try:
+        logger.run(sys.stdin.fileno())
+    except OSError as exc:  # the disk is full, the file went away: say so; the parent says the logger has gone
+        print(f"{logger.process} logger: cannot write {getattr(logger, 'path', 'the log')} ({exc.strerror or exc})",
+              file=sys.stderr, flush=True)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
