@@ -27,17 +27,30 @@ def settle_heap() -> None:
     gc.set_threshold(*GC_THRESHOLDS)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _stopping_already(signum, frame) -> None:
+    """A stop signal after the first: the process is on its way out."""
+
+
+def ignore_stop_signals() -> None:
+    """From now on SIGINT and SIGTERM do nothing. A handler that does nothing, not SIG_IGN: SIG_IGN set while a signal
+    is on its way makes Python raise "Signal 15 ignored due to race condition" in whatever runs next."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _stopping_already)
+
+
 def stop_on_signals() -> None:
     """SIGINT (Ctrl-C) and SIGTERM stop the process as Ctrl-C does: KeyboardInterrupt in the main thread, once. Both
-    are ignored from then on, so that a second Ctrl-C (or `up`'s SIGTERM after a terminal's Ctrl-C reached the whole
+    do nothing from then on, so that a second Ctrl-C (or `up`'s SIGTERM after a terminal's Ctrl-C reached the whole
     process group) cannot cut the way out short: the `finally` blocks stop the loops and finish the logs."""
 
     def stop(signum, frame):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()
         raise KeyboardInterrupt
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, stop)
 
 

@@ -1,62 +1,127 @@
-"""A run killed with SIGKILL leaves logs our reader recovers up to about a second before the kill (issue 5)."""
+"""A flying process killed with SIGKILL leaves a whole log: its logger outlives it, reads what was handed over and
+finishes the file, within a frame or two of the kill; Ctrl-C on a terminal (SIGINT to the whole process group)
+finishes both logs."""
 
-import json
+import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
-from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
 from quadsitl.log.reader import FlightLogs
-from quadsitl.mavlink import UdpLink
+from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
 
 pytestmark = pytest.mark.stack
+SCRIPT = "arm; takeoff 3; goto 5 0 -3; hold 1000"
 
 
-def test_sigkill_loses_at_most_the_last_second(tmp_path):
-    observer = UdpLink("truth", 255, 1, local=("127.0.0.1", 0))
-    spec = VehicleSpec(speed=1.0, seed=2, script="arm; takeoff 3", simulator_port=free_udp_port(),
+def _children(pid: int) -> list[int]:
+    """The processes pid started (its loggers)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _wait_gone(pids, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    for pid in pids:
+        while os.path.exists(f"/proc/{pid}") and open(f"/proc/{pid}/stat").read().split()[2] != "Z":
+            assert time.monotonic() < deadline, f"process {pid} did not finish"
+            time.sleep(0.05)
+
+
+def _last_us(logs: FlightLogs, topic: str) -> int:
+    last = None
+    for rec in logs.records({topic}):
+        last = rec.t_us
+    assert last is not None, topic
+    return last
+
+
+def _fly_until(procs: VehicleProcesses, log_dir: Path, sim_s: float) -> None:
+    """Until the autopilot's log holds sim_s of flight (read as the logger flushes it: every 0.5 s of sim time)."""
+    deadline = time.monotonic() + 120
+    while True:
+        assert procs.poll() is None, "the vehicle did not run"
+        assert time.monotonic() < deadline, "no flight in the log"
+        files = list(log_dir.glob("*_autopilot.mcap"))
+        if files and files[0].stat().st_size > 0:
+            try:
+                if _last_us(FlightLogs(files), "/autopilot/estimate") >= sim_s * 1e6:
+                    return
+            except AssertionError:
+                pass
+        time.sleep(0.2)
+
+
+@pytest.mark.parametrize("killed", ["plant", "autopilot"])
+def test_a_sigkill_in_lockstep_loses_at_most_a_frame_of_the_log(tmp_path, killed):
+    spec = VehicleSpec(lockstep=True, seed=2, script=SCRIPT, simulator_port=free_udp_port(),
                        gcs_port=free_udp_port(), api_port=free_udp_port(), log_dir=str(tmp_path), quiet=True,
-                       truth_out=[f"127.0.0.1:{observer.local[1]}"], log_rate=250.0)  # every frame
+                       autopilot_args=["--no-param-file"])
     procs = VehicleProcesses(spec, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).start()
-    last_us = 0
     try:
-        deadline = time.monotonic() + 30
-        while last_us < 6_000_000:  # six seconds of flight at 1×, then the kill
-            assert time.monotonic() < deadline and procs.poll() is None, "the vehicle did not run"
-            if observer.wait(0.1):
-                for msg, _ in observer.receive():
-                    if msg.get_type() == "HIL_STATE_QUATERNION":
-                        last_us = max(last_us, msg.time_usec)
-        for _, proc in procs.processes:
-            proc.send_signal(signal.SIGKILL)
-        for _, proc in procs.processes:
-            proc.wait(5)
+        _fly_until(procs, tmp_path, 6.0)
+        victim = procs.plant if killed == "plant" else procs.autopilot
+        loggers = _children(victim.pid)
+        assert len(loggers) == 1
+        victim.send_signal(signal.SIGKILL)
+        assert victim.wait(10) == -signal.SIGKILL
+        _wait_gone(loggers)  # the killed process's logger finishes its file
+        time.sleep(0.5)
     finally:
-        procs.stop()
-        observer.close()
-    assert [proc.returncode for _, proc in procs.processes] == [-signal.SIGKILL] * 2
+        procs.stop(timeout=30)
+    files = {p.name.rsplit("_", 1)[1][:-5]: p for p in tmp_path.glob("*.mcap")}
+    logs = {name: FlightLogs([path]) for name, path in files.items()}
+    sensors = _last_us(logs["plant"], "/plant/sensors")
+    answered = _last_us(logs["plant"], "/mavlink/hil/in/HIL_ACTUATOR_CONTROLS")
+    estimate = _last_us(logs["autopilot"], "/autopilot/estimate")  # 50 Hz
+    for name, log in logs.items():
+        assert log.files[0].complete and not log.problems(), (name, log.problems())  # summary and index there
+    if killed == "plant":
+        # the plant was at most a frame ahead of the last frame the autopilot answered when it died
+        lost_us = estimate - sensors
+        assert sensors >= answered - 4000 and lost_us < 20_000, (sensors, answered, estimate)
+    else:
+        # the autopilot's last frame: the last answer the plant received (then it ran on alone, link lost)
+        lost_us = answered - estimate
+        assert sensors >= answered and lost_us <= 20_000 + 4000, (answered, estimate)
+    print(f"{killed} killed at t≈{max(estimate, answered) / 1e6:.3f} s; its log lost {max(lost_us, 0) / 1e3:.0f} ms "
+          "(the other's 50 Hz records are the witness)")
+    assert lost_us <= 1_000_000
 
+
+def test_ctrl_c_on_a_terminal_finishes_both_logs(tmp_path):
+    """SIGINT to the whole process group (as a terminal sends it), `up`'s SIGTERM on top: both files whole."""
+    up = subprocess.Popen([sys.executable, "-m", "tools", "up", "--lockstep", "--instance", "13",
+                           "--gcs-port", str(free_udp_port()), "--log-dir", str(tmp_path), "--script", SCRIPT],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            line = up.stdout.readline()
+            lines.append(line)
+            if "script: hold 1000" in line or not line:
+                break
+        assert "script: hold 1000" in lines[-1], "".join(lines)
+        os.killpg(up.pid, signal.SIGINT)
+        out, _ = up.communicate(timeout=60)
+        lines.append(out)
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+    text = "".join(lines)
+    assert up.returncode == 0 and "Traceback" not in text, text
     files = sorted(tmp_path.glob("*.mcap"))
-    assert len(files) == 2
+    assert len(files) == 2, text
     logs = FlightLogs(files)
-    truth_times = [rec.t_us for rec in logs.records({"/plant/truth"})]
-    estimate_times = [rec.t_us for rec in logs.records({"/autopilot/estimate"})]
-    assert all(not f.complete for f in logs.files) and len(logs.problems()) == 2
-    assert "recovered" in logs.problems()[0]
-    # every frame up to the end of what was recovered, and that end within a second of the kill
-    assert truth_times == list(range(0, truth_times[-1] + 1, 4000))
-    print(f"recovered truth up to {truth_times[-1] / 1e6:.3f} s, estimate {estimate_times[-1] / 1e6:.3f} s; "
-          f"seen before the kill {last_us / 1e6:.3f} s")
-    assert truth_times[-1] >= last_us - 1_000_000, (truth_times[-1], last_us)
-    assert estimate_times[-1] >= last_us - 1_000_000, (estimate_times[-1], last_us)
-
-    # the tools read the killed run, with a one-line warning per file
-    done = subprocess.run([sys.executable, "-m", "tools", "log", "info", "--json", *map(str, files)],
-                          capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    assert len(done.stderr.strip().splitlines()) == 2 and "Traceback" not in done.stderr
-    info = json.loads(done.stdout)
-    assert info["channels"]["/plant/truth"] == len(truth_times)
+    flown = [_last_us(logs, topic) for topic in ("/plant/truth", "/autopilot/estimate")]
+    assert all(f.complete for f in logs.files) and not logs.problems(), logs.problems()
+    assert min(flown) > 3e6 and abs(flown[0] - flown[1]) < 100_000, flown
+    for path in files:
+        assert f"log {path}" in text

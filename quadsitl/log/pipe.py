@@ -29,12 +29,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+from quadsitl.process import STOP_SIGNALS
+
 HEADER = struct.Struct("<IHq")  # payload bytes, kind, simulation time µs
 DECLARE = 0  # the kind of a declaration record (JSON)
 PIPE_BYTES = 1 << 20  # F_SETPIPE_SZ: what the logger may fall behind by before the frames wait (or drop)
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 LOGGER_EXIT_S = 60.0  # how long close() waits for the logger to finish the file (it goes on without us after)
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _ignore_stops() -> None:
@@ -143,7 +144,7 @@ class LogPipe:
     def _write_all(self, data: bytes) -> None:
         """Write all of data, waiting for room, with SIGINT and SIGTERM held until it is out: a record cut in half
         would garble the rest of the stream."""
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             view = memoryview(data)
             while view:

@@ -9,13 +9,13 @@ when there is neither (`--no-log`), and then no recorder costs the frames anythi
 from __future__ import annotations
 
 import os
-import signal
 from dataclasses import asdict
 from typing import Callable
 
 from quadsitl.log.live import RERUN_ENV, LiveOptions, open_view_target
 from quadsitl.log.pipe import LogPipe
 from quadsitl.log.writer import log_path
+from quadsitl.process import ignore_stop_signals
 from quadsitl.runs import RUN_STAMP_ENV, log_dir, utc_stamp
 
 
@@ -59,8 +59,7 @@ def tap_link(recorder, link) -> None:
 def closer(recorder, pipe: LogPipe, quiet: bool) -> Callable[[], None]:
     """close(): the recorder's last records, then the logger finishes the file (its path is printed unless quiet)."""
     def close() -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the last records short
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()  # a Ctrl-C now must not cut the last records short
         try:
             recorder.close()
         finally:
