@@ -197,7 +197,7 @@ PARENT = textwrap.dedent("""
     if sys.argv[4] == "hold":
         sys.stdin.readline()
     pipe.close(quiet=True)
-    print(pipe.dropped_batches, flush=True)
+    print(pipe.dropped_batches, pipe.dropped_records, flush=True)
 """)
 
 
@@ -240,12 +240,13 @@ def test_a_lockstep_parent_waits_for_a_stalled_logger_and_a_free_running_one_dro
         assert proc.returncode == 0, err
         _, metadata, topics = read(path)
         values = [m.wind_ned[0] for _, m in topics["/n"]]
-        dropped = int(out.split()[-1])
+        batches, dropped = map(int, out.split()[-2:])
         if mode == "lossless":
             assert values == [float(k) for k in range(100_000)] and dropped == 0
         else:  # the batches that found the pipe full are missing, counted, said, and in the metadata
             assert dropped > 1000 and len(values) == 100_000 - dropped and values == sorted(values)
-            assert metadata["quadsitl_log"]["dropped_batches"] == str(dropped) and "dropped" in err
+            assert metadata["quadsitl_log"]["dropped_batches"] == str(batches) and "dropped" in err
+            assert metadata["quadsitl_log"]["dropped_records"] == str(dropped)
 
 
 def test_a_sigterm_to_the_logger_finishes_the_file_after_what_is_in_the_pipe(tmp_path):

@@ -12,18 +12,10 @@ from pathlib import Path
 import pytest
 
 from quadsitl.log.reader import FlightLogs
-from tools.launch import VehicleProcesses, VehicleSpec, free_udp_port
+from tools.launch import VehicleProcesses, VehicleSpec, child_pids, free_udp_port
 
 pytestmark = pytest.mark.stack
 SCRIPT = "arm; takeoff 3; goto 5 0 -3; hold 1000"
-
-
-def _children(pid: int) -> list[int]:
-    """The processes pid started (its loggers)."""
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
 
 
 def _wait_gone(pids, timeout: float = 30.0) -> None:
@@ -67,7 +59,7 @@ def test_a_sigkill_in_lockstep_loses_at_most_a_frame_of_the_log(tmp_path, killed
     try:
         _fly_until(procs, tmp_path, 6.0)
         victim = procs.plant if killed == "plant" else procs.autopilot
-        loggers = _children(victim.pid)
+        loggers = child_pids(victim.pid)
         assert len(loggers) == 1
         victim.send_signal(signal.SIGKILL)
         assert victim.wait(10) == -signal.SIGKILL

@@ -9,8 +9,8 @@ The two stacks of a pair run at the same time, taking turns of SLICE_S of wall t
 stopped (SIGSTOP), so the two never compete for the CPU, and each one's throughput is its sim time over its own
 turns. A shared machine's speed drifts by ±20 % over seconds to minutes; runs one after the other each saw another
 machine, turns a quarter of a second long see the same one. Lockstep does not mind the pauses (the peer's answer
-waits in its socket); a turn is well under the processes' link-loss times. The cost of logging is the median over
-the pairs; the throughputs are the best stack of each kind.
+waits in its socket); a turn is well under the processes' link-loss times. A stack's loggers stop and go with it.
+The cost of logging is the median over the pairs; the throughputs are the best stack of each kind.
 """
 
 from __future__ import annotations
@@ -70,9 +70,16 @@ def _run(spec, workdir: str, tag: str) -> dict:
 
 
 def _signal_all(procs, sig) -> None:
+    """sig to each process of the stack and to the processes they started (their loggers)."""
+    from tools.launch import child_pids
+
     for _, proc in procs.processes:
         if proc.poll() is None:
-            proc.send_signal(sig)
+            for pid in (proc.pid, *child_pids(proc.pid)):
+                try:
+                    os.kill(pid, sig)
+                except ProcessLookupError:
+                    pass
 
 
 def _run_in_turns(specs, workdir: str, tags) -> list[dict]:

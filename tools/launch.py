@@ -202,6 +202,15 @@ class VehicleProcesses:
                 proc.wait()
 
 
+def child_pids(pid: int) -> list[int]:
+    """The processes pid has started and not yet reaped (a plant's or an autopilot's logger); [] if it is gone."""
+    try:
+        return [int(c) for task in os.listdir(f"/proc/{pid}/task")
+                for c in open(f"/proc/{pid}/task/{task}/children").read().split()]
+    except OSError:  # gone, or not Linux
+        return []
+
+
 def describe_exit(code: int) -> str:
     if code < 0:
         try:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import signal
 import struct
 import sys
@@ -29,6 +28,7 @@ from quadsitl.log.schema import mavlink_fields, schemas
 from quadsitl.log.writer import FLUSH_SIM_S, FLUSH_WALL_S, FlightLog
 
 READ_BYTES = 1 << 20
+POLL_S = 0.02  # between reads of the pipe (it holds seconds of records)
 DRAIN_QUIET_S = 0.5  # after SIGTERM: the pipe silent this long is its end
 TIMESTAMP = "google.protobuf.Timestamp"
 
@@ -313,36 +313,43 @@ class Logger:
         """The last records, the summary: the file is whole."""
         if self.log is not None:
             stats = {"records": str(self.records), "undecodable_records": str(self.undecodable),
-                     "cut_bytes": str(leftover), **{k: str(v) for k, v in self.dropped.items()}}
+                     "cut_bytes": str(leftover), **{k: str(v) for k, v in self.dropped.items()},
+                     "logger_cpu_s": f"{time.process_time():.3f}"}
             self.log.add_metadata("quadsitl_log", stats)
             self.log.close()
         if self.view is not None:
             self.view.close()
 
     def run(self, fd: int = 0) -> None:
-        """Read the stream to its end (or, after SIGTERM, until it is quiet), then finish."""
+        """Read the stream to its end (or, after SIGTERM, until it is quiet), then finish.
+
+        The pipe is read every POLL_S, not waited on: a reader blocked on a pipe is woken by every write, which costs
+        the writer (the frame loop) a wake-up per frame and the machine a context switch; the pipe holds seconds."""
         terminated = []
-        wake_read, wake_write = os.pipe()
-        os.set_blocking(wake_read, False)
-        os.set_blocking(wake_write, False)
-        signal.set_wakeup_fd(wake_write)
         signal.signal(signal.SIGTERM, lambda signum, frame: terminated.append(signum))
+        os.set_blocking(fd, False)
         buf = bytearray()
+        quiet_since = None
         while True:
-            quiet_s = DRAIN_QUIET_S if terminated else max(0.0, self.flush_wall_at - time.monotonic())
-            readable, _, _ = select.select([fd, wake_read], [], [], quiet_s)
-            if wake_read in readable:
-                os.read(wake_read, 64)
-            if fd in readable:
+            try:
                 data = os.read(fd, READ_BYTES)
-                if not data:
-                    break  # the parent closed the pipe, exited or was killed
+            except BlockingIOError:
+                data = None
+            if data == b"":
+                break  # the parent closed the pipe, exited or was killed
+            if data:
                 buf += data
                 del buf[:self.feed(buf)]
-            elif terminated and not readable:
-                break  # SIGTERM, and the pipe has been drained
+                quiet_since = None
+            elif terminated:
+                now = time.monotonic()
+                quiet_since = quiet_since or now
+                if now - quiet_since >= DRAIN_QUIET_S:
+                    break  # SIGTERM, and the pipe has been drained
             if time.monotonic() >= self.flush_wall_at:
                 self.flush()
+            if not data or len(data) < READ_BYTES // 4:
+                time.sleep(POLL_S)
         self.finish(len(buf))
 
 

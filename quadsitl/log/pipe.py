@@ -35,6 +35,8 @@ HEADER = struct.Struct("<IHq")  # payload bytes, kind, simulation time µs
 DECLARE = 0  # the kind of a declaration record (JSON)
 PIPE_BYTES = 1 << 20  # F_SETPIPE_SZ: what the logger may fall behind by before the frames wait (or drop)
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
+WRITE_BYTES = 2048  # a batch this large is written (a frame's records add less than PIPE_BUF - WRITE_BYTES)
+WRITE_FRAMES = 25  # and at least every this many frames (0.1 s of sim time at 250 Hz): what a SIGKILL may cost
 LOGGER_EXIT_S = 60.0  # how long close() waits for the logger to finish the file (it goes on without us after)
 
 
@@ -45,8 +47,21 @@ def _ignore_stops() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
+def _pieces(batch: list[bytes]) -> list[bytes]:
+    """The batch's records joined into pieces of at most PIPE_BUF bytes (a larger record alone)."""
+    pieces, piece, size = [], [], 0
+    for record in batch:
+        if piece and size + len(record) > select.PIPE_BUF:
+            pieces.append(b"".join(piece))
+            piece, size = [], 0
+        piece.append(record)
+        size += len(record)
+    pieces.append(b"".join(piece))
+    return pieces
+
+
 class LogPipe:
-    """The parent's end: declare the record kinds, append records each frame, send() once per frame, close()."""
+    """The parent's end: declare the record kinds, add() records each frame, send() at its end, close()."""
 
     def __init__(self, process: str, path: Path | None, metadata: dict[str, str], *, view: dict | None = None,
                  lossless: bool = True):
@@ -82,6 +97,7 @@ class LogPipe:
             if file_fd is not None:
                 os.close(file_fd)
         os.set_blocking(self.fd, False)
+        self._bytes = self._counted = self._frames = 0  # what the batch holds: bytes (counted so far), frames
         self.declare({"start": {"process": process, "fd": file_fd, "path": str(path) if path else None,
                                 "metadata": metadata, "view": view}})
 
@@ -117,33 +133,51 @@ class LogPipe:
 
     # --- the frames ---------------------------------------------------------------------------------------------
     def send(self) -> None:
-        """Hand the batch over: one os.write. When the pipe is full, wait if lossless, else drop the batch."""
+        """The end of a frame: the batch goes to the logger once it holds WRITE_BYTES or WRITE_FRAMES frames."""
         batch = self.batch
+        self._bytes += sum(map(len, batch[self._counted:]))
+        self._counted = len(batch)
+        self._frames += 1
+        if self._bytes >= WRITE_BYTES or self._frames >= WRITE_FRAMES or self._must_send:
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the batch over now: one non-blocking os.write of at most PIPE_BUF bytes, which the pipe takes whole
+        or not at all (a stop signal cannot cut a record in half). When the pipe is full: wait for room if lossless,
+        else drop the batch and count it. A larger batch goes in pieces of whole records."""
+        batch = self.batch
+        size, records = self._bytes + sum(map(len, batch[self._counted:])), len(batch)
+        self._bytes = self._counted = self._frames = 0
         if not batch:
             return
-        data = b"".join(batch) if len(batch) > 1 else batch[0]
-        records = len(batch)
-        batch.clear()
         if self.broken:
+            batch.clear()
             return
-        if len(data) > select.PIPE_BUF or self._must_send:  # not atomic: a stop must not cut it (see _write_all)
-            self._write_all(data)
-            self._must_send = False
-            return
-        try:
-            os.write(self.fd, data)  # up to PIPE_BUF: all or nothing
-        except BlockingIOError:
-            if self.lossless:
-                self._write_all(data)
-            else:
-                self.dropped_batches += 1
-                self.dropped_records += records
-        except BrokenPipeError:
-            self._logger_gone()
+        pieces = [b"".join(batch)] if size <= select.PIPE_BUF else _pieces(batch)
+        batch.clear()
+        wait = self.lossless or self._must_send
+        self._must_send = False
+        for k, piece in enumerate(pieces):
+            if len(piece) > select.PIPE_BUF:  # one record larger than the pipe takes at once
+                self._write_held(piece)
+                continue
+            while True:
+                try:
+                    os.write(self.fd, piece)
+                    break
+                except BlockingIOError:
+                    if not wait and k == 0:
+                        self.dropped_batches += 1
+                        self.dropped_records += records
+                        return
+                    select.select([], [self.fd], [], 1.0)  # room for PIPE_BUF bytes, or a second
+                except BrokenPipeError:
+                    self._logger_gone()
+                    return
 
-    def _write_all(self, data: bytes) -> None:
-        """Write all of data, waiting for room, with SIGINT and SIGTERM held until it is out: a record cut in half
-        would garble the rest of the stream."""
+    def _write_held(self, data: bytes) -> None:
+        """Write all of a record larger than PIPE_BUF, waiting for room, with SIGINT and SIGTERM held until it is
+        out (two system calls more, for the rare record this large): a record cut in half would garble the rest."""
         old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             view = memoryview(data)
@@ -173,7 +207,7 @@ class LogPipe:
         if self.dropped_batches:
             self.declare({"end": {"dropped_batches": self.dropped_batches,
                                   "dropped_records": self.dropped_records}})
-        self.send()
+        self.flush()
         os.close(self.fd)
         self.fd = -1
         what = f"log {self.path}" if self.path else "live view"
