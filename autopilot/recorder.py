@@ -18,6 +18,7 @@ import struct
 import sys
 from typing import Callable
 
+from autopilot.main import LOCKSTEP_GAP_S  # frames closer than this (wall): lockstep, the log may wait too
 from quadsitl.log.pipe import HEADER, LogPipe
 from quadsitl.log.recording import closer, nothing_to_record, open_pipe, tap_link
 from quadsitl.log.schema import schemas
@@ -27,7 +28,6 @@ from quadsitl.schedule import Schedule
 
 STATUS_PERIOD_US = 100_000
 STATUS_CHECK_HZ = 50.0  # mode, arming, mission progress: recorded within 20 ms of a change (events: at once)
-LOCKSTEP_GAP_S = 0.001  # frames closer than this (wall): a lockstep plant waits for us, so the log may wait too
 MAX_PENDING = 1000  # MAVLink frames held for the next frame's time; more (no frames: a paused simulator) go now
 
 

@@ -1,5 +1,5 @@
 """A flying process killed with SIGKILL leaves a whole log: its logger outlives it, reads what was handed over and
-finishes the file, within a frame or two of the kill; Ctrl-C on a terminal (SIGINT to the whole process group)
+finishes the file, within a few frames of the kill (at most WRITE_FRAMES, 0.1 s); Ctrl-C on a terminal (SIGINT to the whole process group)
 finishes both logs."""
 
 import os
@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from quadsitl.log.pipe import WRITE_FRAMES
 from quadsitl.log.reader import FlightLogs
 from tools.launch import VehicleProcesses, VehicleSpec, child_pids, free_udp_port
 
@@ -51,7 +52,7 @@ def _fly_until(procs: VehicleProcesses, log_dir: Path, sim_s: float) -> None:
 
 
 @pytest.mark.parametrize("killed", ["plant", "autopilot"])
-def test_a_sigkill_in_lockstep_loses_at_most_a_frame_of_the_log(tmp_path, killed):
+def test_a_sigkill_in_lockstep_loses_at_most_a_few_frames_of_the_log(tmp_path, killed):
     spec = VehicleSpec(lockstep=True, seed=2, script=SCRIPT, simulator_port=free_udp_port(),
                        gcs_port=free_udp_port(), api_port=free_udp_port(), log_dir=str(tmp_path), quiet=True,
                        autopilot_args=["--no-param-file"])
@@ -74,14 +75,16 @@ def test_a_sigkill_in_lockstep_loses_at_most_a_frame_of_the_log(tmp_path, killed
     estimate = _last_us(logs["autopilot"], "/autopilot/estimate")  # 50 Hz
     for name, log in logs.items():
         assert log.files[0].complete and not log.problems(), (name, log.problems())  # summary and index there
+    # what the process had not yet handed over: at most WRITE_FRAMES frames (and the witness's 50 Hz granularity)
+    unsent_us = WRITE_FRAMES * 4000 + 20_000 + 4000
     if killed == "plant":
         # the plant was at most a frame ahead of the last frame the autopilot answered when it died
         lost_us = estimate - sensors
-        assert sensors >= answered - 4000 and lost_us < 20_000, (sensors, answered, estimate)
+        assert sensors >= answered - unsent_us and lost_us <= unsent_us, (sensors, answered, estimate)
     else:
         # the autopilot's last frame: the last answer the plant received (then it ran on alone, link lost)
         lost_us = answered - estimate
-        assert sensors >= answered and lost_us <= 20_000 + 4000, (answered, estimate)
+        assert sensors >= answered and lost_us <= unsent_us, (answered, estimate)
     print(f"{killed} killed at t≈{max(estimate, answered) / 1e6:.3f} s; its log lost {max(lost_us, 0) / 1e3:.0f} ms "
           "(the other's 50 Hz records are the witness)")
     assert lost_us <= 1_000_000
