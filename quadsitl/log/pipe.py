@@ -35,8 +35,7 @@ HEADER = struct.Struct("<IHq")  # payload bytes, kind, simulation time µs
 DECLARE = 0  # the kind of a declaration record (JSON)
 PIPE_BYTES = 1 << 20  # F_SETPIPE_SZ: what the logger may fall behind by before the frames wait (or drop)
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
-WRITE_BYTES = 2048  # a batch this large is written (a frame's records add less than PIPE_BUF - WRITE_BYTES)
-WRITE_FRAMES = 25  # and at least every this many frames (0.1 s of sim time at 250 Hz): what a SIGKILL may cost
+WRITE_FRAMES = 25  # frames between writes (0.1 s of sim time at 250 Hz): what a SIGKILL may cost
 LOGGER_EXIT_S = 60.0  # how long close() waits for the logger to finish the file (it goes on without us after)
 
 
@@ -45,19 +44,6 @@ def _ignore_stops() -> None:
     so across exec, and Python then installs no Ctrl-C handler); the logger handles SIGTERM once it is ready."""
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
-
-
-def _pieces(batch: list[bytes]) -> list[bytes]:
-    """The batch's records joined into pieces of at most PIPE_BUF bytes (a larger record alone)."""
-    pieces, piece, size = [], [], 0
-    for record in batch:
-        if piece and size + len(record) > select.PIPE_BUF:
-            pieces.append(b"".join(piece))
-            piece, size = [], 0
-        piece.append(record)
-        size += len(record)
-    pieces.append(b"".join(piece))
-    return pieces
 
 
 class LogPipe:
@@ -97,7 +83,7 @@ class LogPipe:
             if file_fd is not None:
                 os.close(file_fd)
         os.set_blocking(self.fd, False)
-        self._bytes = self._counted = self._frames = 0  # what the batch holds: bytes (counted so far), frames
+        self._frames = 0  # frames in the batch
         self.declare({"start": {"process": process, "fd": file_fd, "path": str(path) if path else None,
                                 "metadata": metadata, "view": view}})
 
@@ -133,51 +119,26 @@ class LogPipe:
 
     # --- the frames ---------------------------------------------------------------------------------------------
     def send(self) -> None:
-        """The end of a frame: the batch goes to the logger once it holds WRITE_BYTES or WRITE_FRAMES frames."""
-        batch = self.batch
-        self._bytes += sum(map(len, batch[self._counted:]))
-        self._counted = len(batch)
+        """The end of a frame: every WRITE_FRAMES frames (and after a declaration) the batch goes to the logger."""
         self._frames += 1
-        if self._bytes >= WRITE_BYTES or self._frames >= WRITE_FRAMES or self._must_send:
+        if self._frames >= WRITE_FRAMES or self._must_send:
             self.flush()
 
     def flush(self) -> None:
-        """Hand the batch over now: one non-blocking os.write of at most PIPE_BUF bytes, which the pipe takes whole
-        or not at all (a stop signal cannot cut a record in half). When the pipe is full: wait for room if lossless,
-        else drop the batch and count it. A larger batch goes in pieces of whole records."""
+        """Hand the batch over now, in one non-blocking os.write, with SIGINT and SIGTERM held until it is all out
+        (a record cut in half would garble the rest of the stream; two system calls, once every WRITE_FRAMES frames).
+        When the pipe is full: wait for room if lossless, else drop the batch and count it."""
         batch = self.batch
-        size, records = self._bytes + sum(map(len, batch[self._counted:])), len(batch)
-        self._bytes = self._counted = self._frames = 0
+        self._frames = 0
         if not batch:
             return
-        if self.broken:
-            batch.clear()
-            return
-        pieces = [b"".join(batch)] if size <= select.PIPE_BUF else _pieces(batch)
+        records = len(batch)
+        data = b"".join(batch)
         batch.clear()
+        if self.broken:
+            return
         wait = self.lossless or self._must_send
         self._must_send = False
-        for k, piece in enumerate(pieces):
-            if len(piece) > select.PIPE_BUF:  # one record larger than the pipe takes at once
-                self._write_held(piece)
-                continue
-            while True:
-                try:
-                    os.write(self.fd, piece)
-                    break
-                except BlockingIOError:
-                    if not wait and k == 0:
-                        self.dropped_batches += 1
-                        self.dropped_records += records
-                        return
-                    select.select([], [self.fd], [], 1.0)  # room for PIPE_BUF bytes, or a second
-                except BrokenPipeError:
-                    self._logger_gone()
-                    return
-
-    def _write_held(self, data: bytes) -> None:
-        """Write all of a record larger than PIPE_BUF, waiting for room, with SIGINT and SIGTERM held until it is
-        out (two system calls more, for the rare record this large): a record cut in half would garble the rest."""
         old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             view = memoryview(data)
@@ -185,7 +146,18 @@ class LogPipe:
                 try:
                     view = view[os.write(self.fd, view):]
                 except BlockingIOError:
-                    select.select([], [self.fd], [], 1.0)
+                    if len(view) < len(data):  # part of it is out: the rest follows before anything else
+                        select.select([], [self.fd], [], 1.0)  # room, or a second
+                        continue
+                    if not wait:  # nothing of it written: drop it whole
+                        self.dropped_batches += 1
+                        self.dropped_records += records
+                        return
+                    signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a stop may come while the logger catches up
+                    try:
+                        select.select([], [self.fd], [], 1.0)
+                    finally:
+                        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
                 except BrokenPipeError:
                     self._logger_gone()
                     return
