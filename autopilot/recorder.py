@@ -5,7 +5,7 @@ At each frame (`on_frame`, after the answer has left) the recorder appends to th
 link taps saw since the last frame, stamped with this frame's time; when due (--log-rate), the estimate, the cascade's
 setpoints and mixer output and the PID terms as one record of doubles, from which the logger builds the three
 messages; the status (every 0.1 s and on change), the mission (on change) and events, rare enough to be protobuf
-messages serialized here. Then the batch goes to the logger in one write.
+messages serialized here. The batch goes to the logger in one write every 25 frames.
 
 `attach_autopilot_log(autopilot, args)` wires a recorder to an Autopilot and returns the closer to call on the way
 out (its `.recorder` taps links made later).
@@ -113,7 +113,7 @@ class AutopilotRecorder:
         self.pending_mavlink.clear()
 
     def on_frame(self, autopilot, t: int) -> None:
-        """After the frame's answer has left: the frame's records, then the batch to the logger."""
+        """After the frame's answer has left: the frame's records, then the frame's end (pipe.send)."""
         self.pipe.lossless = getattr(autopilot, "frame_gap_wall", 0.0) < LOCKSTEP_GAP_S
         if self.pending_mavlink:
             self._mavlink_records(t)

@@ -1,11 +1,11 @@
 """What the plant records each frame: its state, sensors and the simulator link, handed to the logger as bytes.
 
 At each frame (`on_frame`, before the physics step, with the autopilot's answer in) the recorder appends the
-frame's records to the pipe's batch (quadsitl/log/pipe.py) and sends the batch: the sensor readings, a GPS fix when
-one went out, and, when due, the state: the state and output vectors, the command, the wind and the contact record as
-they are (numpy's bytes, no copy into lists), with flags saying which messages the logger builds from them (truth and
-motors at --log-rate; the Foxglove transform and pose, battery and wind every POSE_EVERY frames). The simulator link's
-tap appends every MAVLink frame as it passed. The logger process decodes, encodes and writes.
+frame's records to the pipe's batch (quadsitl/log/pipe.py; written every 25 frames): the sensor readings, a GPS fix
+when one went out, and, when due, the state: the state and output vectors, the command, the wind and the contact
+record as they are (numpy's bytes, no copy into lists), with flags saying which messages the logger builds from them
+(truth and motors at --log-rate; the Foxglove transform and pose, battery and wind every POSE_EVERY frames). The
+simulator link's tap appends every MAVLink frame as it passed. The logger process decodes, encodes and writes.
 
 `attach_plant_log(server, args)` wires a recorder to a HilServer and returns the closer to call on the way out.
 """
@@ -91,7 +91,7 @@ class PlantRecorder:
             tap_link(self, server.link)
 
     def on_frame(self, server, frame) -> None:
-        """The frame's records, before the physics step, then the batch to the logger."""
+        """The frame's records, before the physics step, then the frame's end (pipe.send)."""
         t = server.time_us
         add, header = self.add, HEADER.pack
         add(header(SENSORS.size, self.k_sensors, t) + SENSORS.pack(*frame.readings))

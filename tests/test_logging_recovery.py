@@ -1,6 +1,6 @@
 """A flying process killed with SIGKILL leaves a whole log: its logger outlives it, reads what was handed over and
-finishes the file, within a few frames of the kill (at most WRITE_FRAMES, 0.1 s); Ctrl-C on a terminal (SIGINT to the whole process group)
-finishes both logs."""
+finishes the file, within a few frames of the kill (at most WRITE_FRAMES, 0.1 s); Ctrl-C on a terminal (SIGINT to the
+whole process group) finishes both logs."""
 
 import os
 import signal
