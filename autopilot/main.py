@@ -103,7 +103,6 @@ class Autopilot:
         self._unused_controls = (0.0,) * (16 - self.n)
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
-        self.idle_hooks = []  # logging's deferred work, done after each frame (interim)
         self.refused_frames = 0  # sensor frames refused: time back or leaping, non-finite values, not from the plant
         self.skipped_frames = 0  # sensor frames not flown because a newer one was waiting
         self._said: set[str] = set()
@@ -269,9 +268,6 @@ class Autopilot:
             self.gcs.send_due()
         for hook in self.frame_hooks:
             hook(self, t)
-        for hook in self.idle_hooks:
-            while hook():
-                pass
         if self._restart:
             self._restart = False
             self.commander.say("Rebooting the autopilot")
@@ -438,7 +434,7 @@ def _window(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     from autopilot.herald import Herald
-    from quadsitl.log.recorders import attach_autopilot_log
+    from autopilot.recorder import attach_autopilot_log
     from quadsitl.process import preparing, settle_heap, stop_on_signals
 
     def say(text: str) -> None:

@@ -30,26 +30,31 @@ def settle_heap() -> None:
     gc.set_threshold(*GC_THRESHOLDS)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _stopping_already(signum, frame) -> None:
+    """A stop signal after the first: the process is on its way out."""
+
+
+def ignore_stop_signals() -> None:
+    """From now on SIGINT and SIGTERM do nothing. A handler that does nothing, not SIG_IGN: SIG_IGN set while a signal
+    is on its way makes Python raise "Signal 15 ignored due to race condition" in whatever runs next."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _stopping_already)
+
+
 def stop_on_signals() -> None:
-    """SIGINT and SIGTERM stop the process the same way: the first raises KeyboardInterrupt, so that `finally`
-    blocks finish the logs; any further one (a second Ctrl-C, `up`'s SIGTERM after the terminal's SIGINT) is
-    ignored while the process stops."""
-    stopping = False
+    """SIGINT (Ctrl-C) and SIGTERM stop the process as Ctrl-C does: KeyboardInterrupt in the main thread, once. Both
+    do nothing from then on, so that a second Ctrl-C (or `up`'s SIGTERM after a terminal's Ctrl-C reached the whole
+    process group) cannot cut the way out short: the `finally` blocks stop the loops and finish the logs."""
 
-    def _stop(signum, frame):
-        nonlocal stopping
-        if not stopping:
-            stopping = True
-            raise KeyboardInterrupt
+    def stop(signum, frame):
+        ignore_stop_signals()
+        raise KeyboardInterrupt
 
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-
-
-def ignore_signals() -> None:
-    """From here on the process is stopping anyway: SIGINT and SIGTERM change nothing (its children get their own)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, stop)
 
 
 @contextmanager

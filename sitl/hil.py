@@ -143,7 +143,6 @@ class HilServer:
                             remote=config.peer, learn_peer=False, tap=tap)
         self.observers = UdpLink("truth", config.sysid, PLANT_COMPID) if config.observers else None
         self.frame_hooks: list = []  # called once per frame as hook(server, sensor frame), before the physics step
-        self.idle_hooks: list = []  # logging's deferred work, done while the autopilot computes (interim)
         self.sent_us: int | None = None  # the time of the last frame sent (see run)
         physics_rate = 1.0 / plant.dt
         ratio = physics_rate / config.hil_rate_hz
@@ -400,9 +399,6 @@ class HilServer:
                 # the air over the coming step depends on time and height only: work it out while the autopilot does
                 self.wind_ned = self.wind.velocity(self.time_us * 1e-6, -float(self.plant.position_ned[2]))
                 self.sent_us = self.time_us
-                for hook in self.idle_hooks:
-                    while hook():
-                        pass
                 if c.lockstep:
                     self._wait_for_answer(frame_bytes)
                 else:

@@ -125,8 +125,8 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.log.recorders import attach_plant_log
     from quadsitl.process import preparing, settle_heap, stop_on_signals
+    from sitl.recorder import attach_plant_log
 
     def say(text: str) -> None:
         if not args.quiet:

@@ -74,9 +74,9 @@ def _specs(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsitl.process import ignore_signals, stop_on_signals
+    from quadsitl.process import ignore_stop_signals, stop_on_signals
     from tools.launch import VehicleProcesses, describe_exit
-    from quadsitl.log.recorders import RERUN_ENV
+    from quadsitl.log.live import RERUN_ENV
     from quadsitl.ports import HOST
 
     specs = _specs(args)
@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         print("quadsitl up: stopping", flush=True)
         return 0
     finally:
-        ignore_signals()
+        ignore_stop_signals()
         for v in vehicles:
             v.stop()
         if view:
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_view(args: argparse.Namespace):
     """Name both processes' logs alike, and start the rerun viewer they share if asked to (see quadsitl.log.live)."""
     from quadsitl.log import live
-    from quadsitl.log.recorders import RUN_STAMP_ENV
+    from quadsitl.runs import RUN_STAMP_ENV
     from quadsitl.runs import utc_stamp
 
     os.environ[RUN_STAMP_ENV] = utc_stamp()

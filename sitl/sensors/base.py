@@ -1,4 +1,5 @@
-"""What every sensor shares: a rate, a schedule in simulation time, a bias that drifts, white noise."""
+"""What every sensor shares: a rate (its schedule in simulation time: quadsitl.schedule), a bias that drifts,
+white noise."""
 
 from __future__ import annotations
 
@@ -24,29 +25,6 @@ def config_from_table(cls, table: dict, where: str):
     if config.rate_Hz <= 0:
         raise UserError(f"{where}.rate_Hz: must be > 0, got {config.rate_Hz:g}")
     return config
-
-
-@stage
-def next_due(next_us, period_us, time_us):
-    """A schedule at a fixed rate in simulation time: when it fires next, after a call at time_us µs (next_us itself
-    if it is not due yet). Whole periods are skipped if the caller is slower than the sensor: the phase is kept."""
-    if time_us < next_us:
-        return next_us
-    return next_us + period_us * max(1, (time_us - next_us) // period_us + 1)
-
-
-class Schedule:
-    """Fires at a fixed rate in simulation time, never drifting with the caller's frame rate (next_due)."""
-
-    def __init__(self, rate_hz: float):
-        self.period_us = int(round(1e6 / rate_hz))
-        self.next_us = 0
-
-    def due(self, time_us: int) -> bool:
-        if time_us < self.next_us:
-            return False
-        self.next_us = next_due(self.next_us, self.period_us, time_us)
-        return True
 
 
 @stage

@@ -20,8 +20,9 @@ from quadsitl.compiled import stage
 from quadsitl.errors import UserError
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import field_ned_gauss
+from quadsitl.schedule import next_due
 from sitl.sensors import baro, imu, mag
-from sitl.sensors.base import config_from_table, next_due, turn_on_bias, white_sigma
+from sitl.sensors.base import config_from_table, turn_on_bias, white_sigma
 from sitl.sensors.baro import BaroConfig
 from sitl.sensors.gps import Gps, GpsConfig, GpsSample
 from sitl.sensors.imu import ImuConfig
