@@ -21,7 +21,11 @@ CPU_SAMPLE_FRAMES = 64  # frames between reads of the process CPU time for --sta
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    options.add_vehicle_arguments(p)
+    options.add_instance_argument(p)
+    p.add_argument("--params", metavar="FILE",
+                   help="the vehicle's parameters (QGroundControl .params format: rotor geometry, hover thrust, "
+                        "thrust curve, gains), as `quadsitl up` derives them from the plant's airframe; default: "
+                        "the defaults, which describe the default airframe")
     p.add_argument("--plant", metavar="HOST:PORT", default=None,
                    help="the simulator to connect to (default 127.0.0.1:4560 + instance)")
     p.add_argument("--estimator", choices=("sensors", "truth"), default="sensors",
@@ -70,21 +74,22 @@ def parse_param_overrides(items: list[str]) -> dict[str, float]:
 
 
 class Autopilot:
-    def __init__(self, airframe, params, make_estimator, plant_address, sysid: int, script=None,
+    def __init__(self, vehicle, params, make_estimator, plant_address, sysid: int, script=None,
                  quiet: bool = False, param_file=None, control: str = "fast"):
         from pymavlink.dialects.v20 import common as mavlink
 
         from quadsitl.mavlink import UdpLink
 
         self.mavlink = mavlink
-        self.airframe, self.params, self.make_estimator = airframe, params, make_estimator
+        self.vehicle, self.params, self.make_estimator = vehicle, params, make_estimator
+        self.airframe = vehicle  # the name the log recorder and the ground link's telemetry read it by
         self.sysid = sysid
         self.control = control
         self.quiet = quiet
         self.param_file = param_file
         self.hil = UdpLink("hil", sysid, 1, remote=plant_address, learn_peer=False)
         self.script = script
-        self.n = airframe.rotor_count
+        self.n = vehicle.rotor_count
         self._unused_controls = (0.0,) * (16 - self.n)
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
@@ -110,7 +115,7 @@ class Autopilot:
 
         self.params.forget_listeners()
         self.estimator = self.make_estimator(self.params)
-        self.controller = FlightController(self.params, self.airframe)
+        self.controller = FlightController(self.params, self.n)
         self.commander = Commander(self.params, self.controller, self.estimator, on_event=self._print_event)
         self.failsafes = Failsafes(self)
         self.last_us: int | None = None
@@ -295,17 +300,17 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
     from autopilot.script import ScriptRunner, parse
     from quadsitl.errors import UserError
     from quadsitl.mavlink import parse_endpoint
-    from sitl.airframe import load_airframe
+    from autopilot.vehicle import load_params_file, vehicle_from_params
 
     from autopilot import param_store
     from pathlib import Path
 
-    airframe = load_airframe(args.airframe)
     ports = InstancePorts(args.instance)
-    try:
-        params = Params(dict(airframe.control.get("params", {})))
-    except ParamError as exc:
-        raise UserError(f"{airframe.path}: control.params: {exc}") from None
+    params = Params()
+    name, path, text = "default", "", ""
+    if args.params:
+        name, text = load_params_file(params, Path(args.params))
+        path = args.params
     param_file = Path(args.param_file) if args.param_file else param_store.default_path(args.instance)
     if not args.no_param_file:
         param_store.load_into(params, param_file)
@@ -329,11 +334,12 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
 
     script = ScriptRunner(parse(args.script)) if args.script else None
     plant = parse_endpoint(args.plant) if args.plant else (HOST, ports.simulator)
-    autopilot = Autopilot(airframe, params, make_estimator, plant, ports.sysid, script, quiet=args.quiet,
+    vehicle = vehicle_from_params(params, name, path, text)
+    autopilot = Autopilot(vehicle, params, make_estimator, plant, ports.sysid, script, quiet=args.quiet,
                           param_file=None if args.no_param_file else param_file, control=args.control)
     if not args.no_gcs:
         from autopilot.gcs import GroundInterface
-        from tools.launch import local_port_or_any
+        from quadsitl.ports import local_port_or_any
         from quadsitl.mavlink import LinkUrl
 
         links = [("gcs", LinkUrl("udpout", (HOST, args.gcs_port or GCS_PORT)),
@@ -370,7 +376,7 @@ def run(args: argparse.Namespace) -> int:
     stop_on_signals()
     close_log = attach_autopilot_log(autopilot, args)
     if not args.quiet:
-        print(f"autopilot: airframe {autopilot.airframe.name}, estimator {autopilot.estimator.name}, simulator at "
+        print(f"autopilot: vehicle {autopilot.vehicle.name}, estimator {autopilot.estimator.name}, simulator at "
               f"udp {autopilot.hil.remote[0]}:{autopilot.hil.remote[1]}", file=sys.stderr, flush=True)
     settle_heap()
     try:

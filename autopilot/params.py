@@ -1,8 +1,9 @@
 """Every tunable of the autopilot, as MAVLink parameters: one registry, typed, ranged and documented.
 
 Names follow PX4 where PX4 has the same idea (ground tools look some of them up by name: MIS_TAKEOFF_ALT,
-RTL_RETURN_ALT, MPC_XY_CRUISE, ...). Units are ours and SI; note that the rate and attitude gains here act on
-angular acceleration (the torque is I·α from the airframe's inertia), so one set of gains suits vehicles of any size.
+RTL_RETURN_ALT, MPC_XY_CRUISE, ...). Units are SI. These are all the autopilot knows of its vehicle: the rotor geometry
+(CA_ROTORn_*), the hover thrust, the thrust curve and gains on PX4's scale (the rate loops output a normalized torque),
+which `tools/vehicle_params.py` derives from a plant airframe into a parameter file (`quadsitl autopilot --params`).
 `docs/parameters.md` is generated from this table (`python -m autopilot.params --markdown`).
 """
 
@@ -13,6 +14,11 @@ from dataclasses import dataclass
 from typing import Callable
 
 FLOAT, INT = "float", "int"
+MAX_ROTORS = 8
+# The default airframe's rotors (sitl/airframes/default.toml, PX4's quad X order): x, y (m, FRD) and the moment ratio
+# KM (N·m of drag torque per N of thrust, + for a rotor spinning counter-clockwise seen from above)
+DEFAULT_ROTORS = ((0.176777, 0.176777, 0.0164507), (-0.176777, -0.176777, 0.0164507),
+                  (0.176777, -0.176777, -0.0164507), (-0.176777, 0.176777, -0.0164507))
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,18 @@ def _group(group: str, *defs: tuple) -> list[ParamDef]:
     return out
 
 
+def _rotor_geometry(defaults) -> list[tuple]:
+    """CA_ROTORn_PX, _PY, _KM for every rotor slot (PX4's control allocation names; unused slots 0)."""
+    out = []
+    for i in range(MAX_ROTORS):
+        x, y, km = defaults[i] if i < len(defaults) else (0.0, 0.0, 0.0)
+        out += [(f"CA_ROTOR{i}_PX", x, -10.0, 10.0, "m", f"rotor {i} position, forward of the centre of gravity"),
+                (f"CA_ROTOR{i}_PY", y, -10.0, 10.0, "m", f"rotor {i} position, right of the centre of gravity"),
+                (f"CA_ROTOR{i}_KM", km, -10.0, 10.0, "m", f"rotor {i} moment ratio: drag torque ÷ thrust, + for "
+                                                         "counter-clockwise spin seen from above")]
+    return out
+
+
 DEFINITIONS: list[ParamDef] = [
     *_group("System",
             ("SYS_AUTOSTART", 4001, 0, 9999999, "", "airframe id reported to ground stations (4001 = quad X)", INT),
@@ -42,17 +60,24 @@ DEFINITIONS: list[ParamDef] = [
             ("MAV_TYPE", 2, 0, 100, "", "MAVLink vehicle type (2 = quadrotor)", INT),
             ("SYS_HITL", 0, 0, 2, "", "hardware-in-the-loop flag as PX4 reports it (0 here: SITL)", INT)),
     *_group("Rate control",
-            ("MC_ROLLRATE_P", 18.0, 0.0, 200.0, "1/s", "roll rate P: angular acceleration per rate error"),
-            ("MC_ROLLRATE_I", 8.0, 0.0, 200.0, "1/s²", "roll rate I"),
-            ("MC_ROLLRATE_D", 0.4, 0.0, 10.0, "", "roll rate D (on the measured rate)"),
-            ("MC_PITCHRATE_P", 18.0, 0.0, 200.0, "1/s", "pitch rate P"),
-            ("MC_PITCHRATE_I", 8.0, 0.0, 200.0, "1/s²", "pitch rate I"),
-            ("MC_PITCHRATE_D", 0.4, 0.0, 10.0, "", "pitch rate D (on the measured rate)"),
-            ("MC_YAWRATE_P", 8.0, 0.0, 200.0, "1/s", "yaw rate P"),
-            ("MC_YAWRATE_I", 2.0, 0.0, 200.0, "1/s²", "yaw rate I"),
-            ("MC_YAWRATE_D", 0.0, 0.0, 10.0, "", "yaw rate D"),
-            ("MC_RATE_I_LIM", 6.0, 0.0, 100.0, "rad/s²", "limit of each rate integrator"),
-            ("MC_RATE_D_CUT", 30.0, 1.0, 200.0, "Hz", "low-pass cut-off of the rate derivative"),
+            # PX4's scale: the output is a normalized torque (−1..1) that the mixer turns into rotor thrusts
+            # (mixer.py); the defaults are what `tools/vehicle_params.py` derives for the default airframe
+            ("MC_ROLLRATE_P", 0.0753372, 0.0, 5.0, "1/(rad/s)", "roll rate P: normalized torque per rad/s of rate error"),
+            ("MC_ROLLRATE_I", 0.0334832, 0.0, 5.0, "1/rad", "roll rate I: normalized torque per rad of error integral"),
+            ("MC_ROLLRATE_D", 0.00167416, 0.0, 1.0, "1/(rad/s²)", "roll rate D (on the measured rate's derivative)"),
+            ("MC_ROLLRATE_K", 1.0, 0.01, 5.0, "", "roll rate controller gain: multiplies P, I and D"),
+            ("MC_PITCHRATE_P", 0.0753372, 0.0, 5.0, "1/(rad/s)", "pitch rate P"),
+            ("MC_PITCHRATE_I", 0.0334832, 0.0, 5.0, "1/rad", "pitch rate I"),
+            ("MC_PITCHRATE_D", 0.00167416, 0.0, 1.0, "1/(rad/s²)", "pitch rate D (on the measured rate's derivative)"),
+            ("MC_PITCHRATE_K", 1.0, 0.01, 5.0, "", "pitch rate controller gain: multiplies P, I and D"),
+            ("MC_YAWRATE_P", 0.482417, 0.0, 5.0, "1/(rad/s)", "yaw rate P"),
+            ("MC_YAWRATE_I", 0.120604, 0.0, 5.0, "1/rad", "yaw rate I"),
+            ("MC_YAWRATE_D", 0.0, 0.0, 1.0, "1/(rad/s²)", "yaw rate D"),
+            ("MC_YAWRATE_K", 1.0, 0.01, 5.0, "", "yaw rate controller gain: multiplies P, I and D"),
+            ("MC_RR_INT_LIM", 0.0251124, 0.0, 1.0, "", "limit of the roll rate integrator (normalized torque)"),
+            ("MC_PR_INT_LIM", 0.0251124, 0.0, 1.0, "", "limit of the pitch rate integrator (normalized torque)"),
+            ("MC_YR_INT_LIM", 0.361813, 0.0, 1.0, "", "limit of the yaw rate integrator (normalized torque)"),
+            ("IMU_DGYRO_CUTOFF", 30.0, 1.0, 200.0, "Hz", "low-pass cut-off of the rate derivative (the D terms)"),
             ("MC_ROLLRATE_MAX", 3.5, 0.1, 30.0, "rad/s", "largest commanded roll rate"),
             ("MC_PITCHRATE_MAX", 3.5, 0.1, 30.0, "rad/s", "largest commanded pitch rate"),
             ("MC_YAWRATE_MAX", 2.0, 0.1, 30.0, "rad/s", "largest commanded yaw rate")),
@@ -83,7 +108,7 @@ DEFINITIONS: list[ParamDef] = [
             ("MPC_TKO_SPEED", 1.5, 0.1, 5.0, "m/s", "climb speed of takeoff"),
             ("MPC_LAND_SPEED", 0.7, 0.1, 3.0, "m/s", "descent speed of the last metres of a landing"),
             ("MPC_LAND_ALT1", 5.0, 0.0, 50.0, "m", "below this height a landing slows to MPC_LAND_SPEED"),
-            ("MPC_THR_HOVER", 0.5, 0.05, 0.95, "", "first guess of hover thrust (the estimator refines it)"),
+            ("MPC_THR_HOVER", 0.264237, 0.05, 0.95, "", "hover thrust, collective 0..1 (the estimator refines it)"),
             ("MPC_THR_MIN", 0.08, 0.0, 0.5, "", "lowest collective thrust in flight"),
             ("MPC_THR_MAX", 0.95, 0.5, 1.0, "", "highest collective thrust"),
             ("MPC_USE_HTE", 1, 0, 1, "", "estimate hover thrust in flight", INT),
@@ -92,7 +117,11 @@ DEFINITIONS: list[ParamDef] = [
             ("MPC_MAN_Y_MAX", 1.5, 0.1, 10.0, "rad/s", "yaw rate at full stick")),
     *_group("Mixer and motors",
             ("MOT_IDLE", 0.05, 0.0, 0.3, "", "motor command while armed on the ground and the lowest in flight"),
-            ("THR_MDL_FAC", -1.0, -1.0, 1.0, "", "thrust curve t = (1−f)·u + f·u²; −1 = fit from the airframe")),
+            ("THR_MDL_FAC", 0.836434, 0.0, 1.0, "", "thrust curve: thrust fraction t = (1−f)·u + f·u² of command u"),
+            ("CA_ROTOR_COUNT", 4, 4, MAX_ROTORS, "", "number of rotors (applies at the next reboot)", INT),
+            *_rotor_geometry(DEFAULT_ROTORS)),
+    *_group("Battery",
+            ("BAT1_N_CELLS", 4, 1, 16, "", "cells in series of the flight battery", INT)),
     *_group("Takeoff, missions, return",
             ("MIS_TAKEOFF_ALT", 2.5, 0.5, 500.0, "m", "takeoff height when a command gives none"),
             ("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "waypoint acceptance radius when an item gives none"),

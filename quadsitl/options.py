@@ -74,6 +74,10 @@ def add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
     """What both processes must agree on."""
     p.add_argument("--airframe", default="default", metavar="NAME|PATH",
                    help="shipped airframe name (default, hossain2010, idrissi2020) or a TOML file")
+    add_instance_argument(p)
+
+
+def add_instance_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--instance", type=instance_value, default=0, metavar="I",
                    help="vehicle instance: ports +I, system id I+1 (default 0)")
 

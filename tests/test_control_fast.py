@@ -13,6 +13,7 @@ from autopilot.params import Params
 from quadsitl.rotations import quat_from_euler
 from sitl.airframe import load_airframe
 from sitl.vehicle import Plant
+from tools.vehicle_params import derive
 
 AIRFRAMES = ("default", "hossain2010", "idrissi2020")
 
@@ -20,8 +21,8 @@ AIRFRAMES = ("default", "hossain2010", "idrissi2020")
 def _pair(airframe):
     made = []
     for cls in (FlightController, FastFlightController):
-        params = Params(dict(airframe.control.get("params", {})))
-        made.append((cls(params, airframe), params))
+        params = Params(derive(airframe))
+        made.append((cls(params, airframe.rotor_count), params))
     return made
 
 
@@ -70,10 +71,10 @@ def test_same_commands_for_random_states_setpoints_resets_and_parameter_changes(
             fast.reset()
         if step == 1500:
             for params in (ref_params, fast_params):
-                params.set("MC_ROLLRATE_P", 25.0)
+                params.set("MC_ROLLRATE_P", 0.1)
                 params.set("MPC_XY_VEL_I_ACC", 1.5)
                 params.set("THR_MDL_FAC", 0.3)
-                params.set("MC_RATE_D_CUT", 50.0)
+                params.set("IMU_DGYRO_CUTOFF", 50.0)
         if step == 2200:
             for params in (ref_params, fast_params):
                 params.set("MPC_USE_HTE", 0)

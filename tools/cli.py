@@ -22,6 +22,7 @@ COMMANDS = {
     "replay": ("tools.replay", "replay a flight log in rerun and/or as MAVLink telemetry to a ground station"),
     "log": ("tools.logtool", "flight log tools: info (summary), export (CSV, MAVLink tlog)"),
     "mission": ("tools.mission_run", "mission tests: run (fly a .plan, .waypoints or scenario headless and judge it)"),
+    "params": ("tools.vehicle_params", "vehicle parameters: derive (a plant airframe → the autopilot's .params file)"),
     "campaign": ("tools.campaign", "test campaigns: run (one scenario N times with varied wind, mass, noise, ...)"),
 }
 

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from quadsitl.errors import UserError
-from quadsitl.ports import HOST, InstancePorts
+from quadsitl.ports import HOST, InstancePorts, local_port_or_any  # noqa: F401 (re-exported)
 
 PR_SET_PDEATHSIG = 1
 
@@ -52,16 +52,6 @@ def free_udp_port(host: str = HOST) -> int:
             _handed_out.clear()  # a long-lived runner: the earliest ones are long closed
         return port
     raise OSError(f"no free UDP port on {host} in {FREE_PORT_RANGE.start}..{FREE_PORT_RANGE.stop - 1}")
-
-
-def local_port_or_any(port: int, host: str = HOST) -> int:
-    """The conventional local port if it is free, else 0 (any): the peer replies to whichever we send from."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return 0
-    return port
 
 
 def check_udp_port_free(port: int, what: str, host: str = HOST) -> None:
@@ -102,6 +92,7 @@ class VehicleSpec:
     autopilot_args: list[str] = field(default_factory=list)
     quiet: bool = False
     stats_file: str | None = None
+    run_dir: str | None = None  # where the autopilot's .params file goes (default: the log folder, else logs/)
 
     @property
     def ports(self) -> InstancePorts:
@@ -135,7 +126,9 @@ class VehicleSpec:
         return cmd + self.plant_args
 
     def autopilot_command(self) -> list[str]:
-        cmd = [sys.executable, "-m", "autopilot", "--airframe", self.airframe, "--instance",
+        from tools.vehicle_params import autopilot_params_argv
+
+        cmd = [sys.executable, "-m", "autopilot", *autopilot_params_argv(self), "--instance",
                str(self.instance), "--plant", f"{HOST}:{self.sim_port}", "--estimator", self.estimator]
         if self.gcs_port is not None:
             cmd += ["--gcs-port", str(self.gcs_port)]
@@ -173,8 +166,9 @@ class VehicleProcesses:
     def start(self) -> "VehicleProcesses":
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         kwargs = dict(stdout=self.stdout, stderr=self.stderr, env=env, preexec_fn=_die_with_parent)
-        self.plant = subprocess.Popen(self.spec.plant_command(), **kwargs)
-        self.autopilot = subprocess.Popen(self.spec.autopilot_command(), **kwargs)
+        plant, autopilot = self.spec.plant_command(), self.spec.autopilot_command()  # a bad airframe: before either
+        self.plant = subprocess.Popen(plant, **kwargs)
+        self.autopilot = subprocess.Popen(autopilot, **kwargs)
         return self
 
     @property

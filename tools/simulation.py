@@ -191,7 +191,8 @@ class Simulation:
                            params=dict(self.params), simulator_port=self.sim_port, gcs_port=self.gcs_port,
                            api_port=self.api_port, truth_out=[f"127.0.0.1:{self._truth_link.local[1]}"],
                            log_dir=self.log_dir, no_log=self.log_dir is None, plant_args=self._plant_args(),
-                           autopilot_args=self._autopilot_args(), stats_file=self._stats_path, quiet=self.quiet)
+                           autopilot_args=self._autopilot_args(), stats_file=self._stats_path, quiet=self.quiet,
+                           run_dir=self._state)
         self.spec = spec
         self._out = open(self.output, "w") if self.output else tempfile.TemporaryFile("w+")
         self._procs = VehicleProcesses(spec, stdout=self._out, stderr=self._out).start()

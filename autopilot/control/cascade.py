@@ -1,8 +1,9 @@
 """The control cascade: position → velocity → attitude → body rate → mixer, each a small class with its own PIDs.
 
 Units: positions m and velocities m/s (NED); the velocity loop commands a kinematic acceleration (m/s²), turned into a
-thrust vector with the hover thrust; the attitude loop commands body rates (rad/s); the rate loop commands angular
-acceleration (rad/s²), made a torque with the airframe's inertia. The hover thrust is estimated in flight.
+thrust vector with the hover thrust (MPC_THR_HOVER, then estimated in flight); the attitude loop commands body rates
+(rad/s); the rate loop commands a normalized torque (PX4's scale, −1..1), which the mixer allocates to the rotors.
+The vehicle is known only through its parameters: no mass, inertia or motor model here.
 Every loop is reset when the flight mode changes what it controls.
 """
 
@@ -11,9 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from autopilot.control.mixer import Mixer
+from autopilot.control.mixer import Mixer, rotor_geometry
 from autopilot.control.pid import Pid
 from autopilot.params import Params
 
@@ -118,32 +117,26 @@ def attitude_from_thrust(thrust_ned: tuple[float, float, float], yaw: float) -> 
 
 
 class RateController:
-    """Body-rate PIDs → angular acceleration → torque = I·α (N·m)."""
+    """Body-rate PIDs → normalized torque (PX4 RateControl: K·(P·e + I·∫e − D·ω̇), the integrator limited)."""
 
-    def __init__(self, params: Params, inertia: np.ndarray):
-        self.inertia = inertia.tolist()
+    def __init__(self, params: Params):
         self.pids = [Pid(0, 0, 0), Pid(0, 0, 0), Pid(0, 0, 0)]
         self.configure(params)
 
     def configure(self, p: Params) -> None:
-        for pid, axis in zip(self.pids, ("ROLL", "PITCH", "YAW")):
-            pid.kp, pid.ki, pid.kd = p[f"MC_{axis}RATE_P"], p[f"MC_{axis}RATE_I"], p[f"MC_{axis}RATE_D"]
-            pid.integral_limit = p["MC_RATE_I_LIM"]
-            pid.d_cutoff_hz = p["MC_RATE_D_CUT"]
+        for pid, axis, lim in zip(self.pids, ("ROLL", "PITCH", "YAW"), ("RR", "PR", "YR")):
+            k = p[f"MC_{axis}RATE_K"]
+            pid.kp, pid.ki, pid.kd = k * p[f"MC_{axis}RATE_P"], k * p[f"MC_{axis}RATE_I"], k * p[f"MC_{axis}RATE_D"]
+            pid.integral_limit = p[f"MC_{lim}_INT_LIM"]
+            pid.d_cutoff_hz = p["IMU_DGYRO_CUTOFF"]
 
     def reset(self) -> None:
         for pid in self.pids:
             pid.reset()
 
     def update(self, rates_sp, rates, dt: float, saturated: bool) -> list[float]:
-        """Torque (N·m, FRD); `saturated`: the mixer could not deliver the last one, so the integrators hold."""
-        roll, pitch, yaw = self.pids
-        a0 = roll.update(rates_sp[0], rates[0], dt, hold_integral=saturated)
-        a1 = pitch.update(rates_sp[1], rates[1], dt, hold_integral=saturated)
-        a2 = yaw.update(rates_sp[2], rates[2], dt, hold_integral=saturated)
-        i0, i1, i2 = self.inertia
-        return [i0[0] * a0 + i0[1] * a1 + i0[2] * a2, i1[0] * a0 + i1[1] * a1 + i1[2] * a2,
-                i2[0] * a0 + i2[1] * a1 + i2[2] * a2]
+        """Normalized torque (FRD); `saturated`: the mixer could not deliver the last one, so the integrators hold."""
+        return [pid.update(sp, rate, dt, hold_integral=saturated) for pid, sp, rate in zip(self.pids, rates_sp, rates)]
 
 
 class AttitudeController:
@@ -308,15 +301,13 @@ class PositionVelocityController:
 class FlightController:
     """The whole cascade for one vehicle."""
 
-    def __init__(self, params: Params, airframe, mixer: Mixer | None = None):
+    def __init__(self, params: Params, rotor_count: int):
         self.params = params
-        self.mixer = mixer or Mixer(airframe, None if params["THR_MDL_FAC"] < 0 else params["THR_MDL_FAC"])
-        hover = airframe.hover_thrust_fraction
-        if not 0.05 < hover < 0.95:
-            hover = params["MPC_THR_HOVER"]
+        self.mixer = Mixer(rotor_geometry(params, rotor_count), params["THR_MDL_FAC"])
+        hover = params["MPC_THR_HOVER"]
         self.position = PositionVelocityController(params, hover)
         self.attitude = AttitudeController(params)
-        self.rate = RateController(params, np.array(airframe.body.inertia_kg_m2))
+        self.rate = RateController(params)
         self.status = ControlStatus(hover_thrust=hover)
         self._yaw_hold: float | None = None
         params.on_change(self._param_changed)
@@ -325,8 +316,10 @@ class FlightController:
         self.position.configure(self.params)
         self.attitude.configure(self.params)
         self.rate.configure(self.params)
-        if name == "THR_MDL_FAC" and value >= 0:
+        if name == "THR_MDL_FAC":
             self.mixer.thrust_model_factor = value
+        elif name.startswith("CA_ROTOR") and name != "CA_ROTOR_COUNT":
+            self.mixer.configure(rotor_geometry(self.params, self.mixer.n))
 
     def reset(self) -> None:
         """Forget integrators and held headings (on arming, mode changes of the controlled level, landing)."""

@@ -38,9 +38,9 @@ RATE_ROLL, RATE_PITCH, RATE_YAW, VEL_N, VEL_E, VEL_D = range(6)  # PID order, as
 C_ATT_GAINS = 6 * PID_CFG
 C_YAW_WEIGHT, C_RATE_LIMITS = C_ATT_GAINS + 3, C_ATT_GAINS + 4
 (C_XY_VEL_MAX, C_XY_P, C_ACC_HOR, C_Z_P, C_Z_VEL_UP, C_Z_VEL_DN, C_ACC_HOR_MAX, C_TAN_TILT, C_THR_MIN, C_THR_MAX,
- C_USE_HTE, C_THR_HOVER, C_ROTORS, C_MAX_THRUST, C_F, C_ONE_MINUS_F, C_ONE_MINUS_F_SQ, C_FOUR_F, C_TWO_F, C_IDLE,
- C_INERTIA) = range(C_RATE_LIMITS + 3, C_RATE_LIMITS + 24)
-N_CONFIG = C_INERTIA + 9
+ C_USE_HTE, C_THR_HOVER, C_F, C_ONE_MINUS_F, C_ONE_MINUS_F_SQ, C_FOUR_F, C_TWO_F, C_IDLE) = range(C_RATE_LIMITS + 3,
+                                                                                                  C_RATE_LIMITS + 21)
+N_CONFIG = C_IDLE + 1
 
 # state vector
 S_INTEGRAL, S_DERIV, S_LAST, S_HAS_LAST, S_P, S_I, S_D, PID_STATE = range(8)
@@ -366,7 +366,6 @@ def _estimate_hover(inp, cfg, st, collective):
 def _mix(cfg, mix, st, collective, out, n):
     """Mixer.mix → rotor thrust fractions into out[n:2n]; Mixer.commands → motor commands into out[0:n]."""
     tq0, tq1, tq2 = out[2 * n + O_TORQUE], out[2 * n + O_TORQUE + 1], out[2 * n + O_TORQUE + 2]
-    thrust_n = collective * cfg[C_ROTORS] * cfg[C_MAX_THRUST]
     rp = np.empty(n)
     u = np.empty(n)
     for i in range(n):
@@ -382,7 +381,7 @@ def _mix(cfg, mix, st, collective, out, n):
             rp[i] = rp[i] / spread
         saturated = True
     for i in range(n):
-        u[i] = thrust_n * mix[3, i] + rp[i]
+        u[i] = collective * mix[3, i] + rp[i]
     high, low = u[0], u[0]
     for i in range(1, n):
         high = u[i] if u[i] > high else high
@@ -448,25 +447,21 @@ def cascade_update(inp, cfg, mix, st, out):
             _attitude(inp, cfg, sw, sx, sy, sz, inp[I_ATT_YAW_RATE], o)
     o[O_Q_SP], o[O_Q_SP + 1], o[O_Q_SP + 2], o[O_Q_SP + 3] = sw, sx, sy, sz
     o[O_COLLECTIVE] = collective
-    # RateController.update: body-rate PIDs (holding their integrals while the mixer saturates) → torque = I·α
+    # RateController.update: body-rate PIDs (holding their integrals while the mixer saturates) → normalized torque
     hold = st[S_SATURATED] != 0.0
-    a0 = _pid(RATE_ROLL, o[O_RATES_SP], inp[I_RATES], dt, 0.0, hold, inp[I_ALPHA + RATE_ROLL], cfg, st)
-    a1 = _pid(RATE_PITCH, o[O_RATES_SP + 1], inp[I_RATES + 1], dt, 0.0, hold, inp[I_ALPHA + RATE_PITCH], cfg, st)
-    a2 = _pid(RATE_YAW, o[O_RATES_SP + 2], inp[I_RATES + 2], dt, 0.0, hold, inp[I_ALPHA + RATE_YAW], cfg, st)
     for r in range(3):
-        i = C_INERTIA + 3 * r
-        o[O_TORQUE + r] = cfg[i] * a0 + cfg[i + 1] * a1 + cfg[i + 2] * a2
+        o[O_TORQUE + r] = _pid(RATE_ROLL + r, o[O_RATES_SP + r], inp[I_RATES + r], dt, 0.0, hold,
+                               inp[I_ALPHA + RATE_ROLL + r], cfg, st)
     _mix(cfg, mix, st, collective, out, n)
 
 
 class FastFlightController(FlightController):
     """FlightController with update() compiled (see the module doc); same results, same interface."""
 
-    def __init__(self, params, airframe, mixer=None):
-        super().__init__(params, airframe, mixer)
+    def __init__(self, params, rotor_count: int):
+        super().__init__(params, rotor_count)
         n = self.mixer.n
-        m = self.mixer
-        self._mix = np.array([m._roll, m._pitch, m._yaw, m._thrust], dtype=float)
+        self._mix = np.zeros((4, n))
         self._inp, self._cfg, self._st = np.zeros(N_INPUTS), np.zeros(N_CONFIG), np.zeros(N_STATE)
         self._out = np.zeros(2 * n + N_STATUS)
         self._st[S_HOVER] = self.position.hover
@@ -493,11 +488,10 @@ class FastFlightController(FlightController):
         c[C_ACC_HOR_MAX], c[C_TAN_TILT] = p["MPC_ACC_HOR_MAX"], math.tan(p["MPC_TILTMAX_AIR"])
         c[C_THR_MIN], c[C_THR_MAX] = p["MPC_THR_MIN"], p["MPC_THR_MAX"]
         c[C_USE_HTE], c[C_THR_HOVER] = (1.0 if p["MPC_USE_HTE"] else 0.0), p["MPC_THR_HOVER"]
-        c[C_ROTORS], c[C_MAX_THRUST] = m.n, m.max_thrust_N
         f = m.thrust_model_factor
         c[C_F], c[C_ONE_MINUS_F], c[C_ONE_MINUS_F_SQ], c[C_FOUR_F], c[C_TWO_F] = f, 1 - f, (1 - f) ** 2, 4 * f, 2 * f
         c[C_IDLE] = p["MOT_IDLE"]
-        c[C_INERTIA:C_INERTIA + 9] = [v for row in self.rate.inertia for v in row]
+        self._mix[:] = (m._roll, m._pitch, m._yaw, m._thrust)
         self._alpha_for = None
 
     def _param_changed(self, name: str, value: float) -> None:

@@ -1,10 +1,14 @@
-"""Control allocation from the airframe's geometry: collective thrust and three torques → per-rotor commands.
+"""Control allocation from the rotor geometry parameters, as PX4's control allocator does it for multirotors.
 
-The effectiveness of rotor i (thrust T_i along −z at (x_i, y_i), spin s_i, torque/thrust ratio k = d/b) is
-roll −y_i, pitch x_i, yaw s_i·k, thrust 1; its pseudo-inverse distributes a demand over any number of rotors.
+Rotor i (CA_ROTORi_PX/PY, moment ratio KM, thrust along −z) has the effectiveness (PX4 ActuatorEffectivenessRotors,
+thrust coefficient 1): roll −y_i, pitch x_i, yaw KM_i, thrust 1. Its pseudo-inverse is normalized as PX4's
+ControlAllocationPseudoInverse normalizes it: roll and pitch columns by √(max(|roll|², |pitch|²) ÷ (n/2)), yaw by its
+largest entry, thrust by the mean entry. So a normalized torque of 1 asks for about full differential thrust, whatever
+the vehicle's size, and the rate gains (MC_*RATE_*) are on PX4's scale.
+
 Saturation keeps roll/pitch authority first: roll/pitch are scaled to fit, the collective moves to make room, and yaw
 gets what headroom is left. Rotor thrust fractions become motor commands through the thrust curve
-t = (1−f)·u + f·u² (PX4's THR_MDL_FAC), fitted from the airframe's propulsion when not given.
+t = (1−f)·u + f·u² (PX4's THR_MDL_FAC).
 """
 
 from __future__ import annotations
@@ -13,53 +17,53 @@ import math
 
 import numpy as np
 
-from sitl.airframe import Airframe
+from autopilot.params import Params
 
 
-def fit_thrust_model_factor(airframe: Airframe) -> float:
-    """f in t = (1−f)·u + f·u², fitted to the airframe's steady-state thrust versus command."""
-    prop = airframe.propulsion
-    if prop.input_mode == "thrust":
-        return 0.0
-    if prop.input_mode == "speed":
-        return 1.0
-    from sitl import electrics
+def rotor_geometry(params: Params, count: int | None = None) -> list[tuple[float, float, float]]:
+    """(x, y, KM) of each rotor from CA_ROTORn_PX/PY/KM (the first CA_ROTOR_COUNT, or `count`)."""
+    n = int(params["CA_ROTOR_COUNT"]) if count is None else count
+    return [(params[f"CA_ROTOR{i}_PX"], params[f"CA_ROTOR{i}_PY"], params[f"CA_ROTOR{i}_KM"]) for i in range(n)]
 
-    battery = airframe.battery
-    volts = battery.open_circuit_voltage(battery.initial_soc) if battery else 12.0
-    u = np.linspace(0.1, 1.0, 19)
-    omega = np.array([electrics.steady_state_speed(v, airframe.motor, prop.torque_factor) for v in u * volts])
-    t = (omega / omega[-1]) ** 2
-    basis = u * u - u
-    return float(np.clip(np.dot(t - u, basis) / np.dot(basis, basis), 0.0, 1.0))
+
+def effectiveness(rotors: list[tuple[float, float, float]]) -> np.ndarray:
+    """Roll, pitch, yaw torque and collective thrust per unit thrust of each rotor (4 × n), PX4's matrix with CT = 1."""
+    return np.array([[-y for _, y, _ in rotors], [x for x, _, _ in rotors], [km for _, _, km in rotors],
+                     [1.0] * len(rotors)])
+
+
+def normalized_allocation(rotors: list[tuple[float, float, float]]) -> np.ndarray:
+    """The pseudo-inverse of the effectiveness (n × 4: roll, pitch, yaw, thrust), normalized as PX4 normalizes it."""
+    mix = np.linalg.pinv(effectiveness(rotors))
+    n = len(rotors)
+    roll_pitch = math.sqrt(max(float(mix[:, 0] @ mix[:, 0]), float(mix[:, 1] @ mix[:, 1])) / (n / 2.0))
+    if roll_pitch > 1e-9:
+        mix[:, 0:2] /= roll_pitch
+    yaw = float(mix[:, 2].max())
+    if yaw > 1e-9:
+        mix[:, 2] /= yaw
+    thrust = float(np.abs(mix[:, 3])[np.abs(mix[:, 3]) > 1e-12].mean())
+    mix[:, 3] /= thrust
+    mix[np.abs(mix) < 1e-3] = 0.0  # as PX4: no tiny entries
+    return mix
 
 
 class Mixer:
-    def __init__(self, airframe: Airframe, thrust_model_factor: float | None = None):
-        prop = airframe.propulsion
-        self.n = airframe.rotor_count
-        self.max_thrust_N = prop.max_thrust_N
-        k = prop.torque_factor / prop.thrust_factor
-        effectiveness = np.array([[-r.position_m[1] for r in airframe.rotors],
-                                  [r.position_m[0] for r in airframe.rotors],
-                                  [r.spin * k for r in airframe.rotors],
-                                  [1.0] * self.n])
-        pinv = np.linalg.pinv(effectiveness) / self.max_thrust_N  # demand (N·m, N) → thrust fractions
-        self._roll, self._pitch, self._yaw, self._thrust = (pinv[:, j].tolist() for j in range(4))
-        self.effectiveness = effectiveness
-        self.thrust_model_factor = fit_thrust_model_factor(airframe) if thrust_model_factor is None \
-            else thrust_model_factor
+    def __init__(self, rotors: list[tuple[float, float, float]], thrust_model_factor: float):
+        self.n = len(rotors)
+        self.configure(rotors)
+        self.thrust_model_factor = thrust_model_factor
         self.saturated = False
 
-    def total_thrust_N(self, collective: float) -> float:
-        """Collective thrust as a fraction of all rotors' full thrust → newtons."""
-        return collective * self.n * self.max_thrust_N
+    def configure(self, rotors: list[tuple[float, float, float]]) -> None:
+        """Take a new geometry (same rotor count)."""
+        mix = normalized_allocation(rotors)
+        self._roll, self._pitch, self._yaw, self._thrust = (mix[:, j].tolist() for j in range(4))
 
     def mix(self, torque: tuple[float, float, float], collective: float) -> list[float]:
-        """Thrust fraction (0..1 of full thrust) per rotor for torques (N·m, FRD) and a collective fraction."""
-        thrust_n = self.total_thrust_N(collective)
+        """Thrust fraction (0..1 of full thrust) per rotor for normalized torques (FRD) and a collective 0..1."""
         rp = [torque[0] * a + torque[1] * b for a, b in zip(self._roll, self._pitch)]
-        base = [thrust_n * c for c in self._thrust]
+        base = [collective * c for c in self._thrust]
         spread = max(rp) - min(rp)
         self.saturated = False
         if spread > 1.0:  # roll/pitch alone exceed the actuators: scale them, keep the direction
