@@ -35,7 +35,7 @@ def test_two_vehicles_appear_separately_and_stop_cleanly():
         gcs.close()
     assert up.returncode == 0, out
     assert "simulator udp 127.0.0.1:4580" in out and "simulator udp 127.0.0.1:4581" in out
-    leftover = subprocess.run(["pgrep", "-f", " -m (sitl|autopilot) --airframe default --instance 2[01]"],
+    leftover = subprocess.run(["pgrep", "-f", " -m (sitl --airframe default|autopilot --params [^ ]+) --instance 2[01]"],
                               capture_output=True, text=True).stdout
     assert not leftover.strip(), f"processes left behind: {leftover}"
 

@@ -90,11 +90,13 @@ def vehicle_home(scenario, mission):
 
 
 def effective_params(scenario) -> dict[str, float]:
-    """Parameter values the autopilot flies with: defaults ← the airframe's control.params ← the scenario's."""
+    """Parameter values the autopilot flies with: defaults ← those derived from the airframe (with its
+    control.params) ← the scenario's."""
     from autopilot.params import Params
     from sitl.airframe import load_airframe
+    from tools.vehicle_params import derive
 
-    params = Params(dict(load_airframe(scenario.airframe).control.get("params", {})))
+    params = Params(derive(load_airframe(scenario.airframe)))
     for name, value in scenario.params:
         params.set(name, value)
     return params.values
