@@ -106,6 +106,13 @@ def test_small_campaign_on_the_local_pool_and_an_exact_rerun(tmp_path):
     progress = [line for line in proc.stderr.splitlines() if line.startswith("[")]
     assert len(progress) == 3 and progress[-1].startswith("[" + "#" * 30 + "] 3/3") and "\r" not in proc.stderr
     assert "pass rate 100.0%" in proc.stdout
+    # the nominal case flown too (nothing drawn), and every check's worst set against it
+    nominal = summary["nominal"]
+    assert nominal["passed"] and (out / "nominal" / "report.json").is_file()
+    track = nominal["checks"]["cross_track"]
+    assert track["worst"] == summary["checks"]["cross_track"]["max"] and 0 < track["nominal"] < 5.0
+    assert track["worst_minus_nominal"] == pytest.approx(track["worst"] - track["nominal"], abs=1e-3)
+    assert "worst cross_track error" in proc.stdout and "nominal" in proc.stdout
     assert not list(out.glob("runs/*/*.mcap"))  # logs = "failed": nothing failed, nothing kept
     # run 1 again, alone: the same flight, the same report
     again = tmp_path / "again"

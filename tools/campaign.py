@@ -7,6 +7,11 @@ exactly. Runs go to a local process pool (default: one flight per core, the fast
 by `quadsitl bench campaign`) or, with `--ray ADDRESS`, to a Ray cluster, one flight per task; both
 call the same `fly_task` and gather its run folder back. The campaign folder gets runs.csv (one row per run),
 summary.json, and runs/NNN/ (report.json, and the logs and plots the spec keeps).
+
+The autopilot of every run flies the parameters derived from the NOMINAL airframe (tools/vehicle_params.py), as a
+real vehicle's autopilot keeps its tuning when its payload or motors change; only the plant gets the drawn mass,
+inertia and the rest. So the campaign also flies the nominal case (the test as written, nothing drawn: nominal/), and
+the summary sets each check's worst value against it: how far the controller degrades off its design point.
 """
 
 from __future__ import annotations
@@ -29,14 +34,17 @@ VARIABLES = {  # name → (meaning, unit, lowest, highest)
     "wind_speed_m_s": ("mean horizontal wind speed", "m/s", 0.0, 50.0),
     "wind_direction_deg": ("direction the mean wind blows towards, from north", "°", -360.0, 720.0),
     "turbulence_w20_m_s": ("Dryden turbulence W20", "m/s", 0.0, 50.0),
-    "mass_scale": ("plant mass ÷ the airframe's (the autopilot keeps the nominal model)", "", 0.2, 5.0),
-    "inertia_scale": ("plant inertia ÷ the airframe's", "", 0.2, 5.0),
+    "mass_scale": ("plant mass ÷ the airframe's (the autopilot flies the nominal airframe's parameters)", "", 0.2,
+                   5.0),
+    "inertia_scale": ("plant inertia ÷ the airframe's (likewise)", "", 0.2, 5.0),
     "noise_scale": ("sensor noise ÷ the airframe's", "", 0.0, 100.0),
     "battery_soc": ("battery state of charge at start", "", 0.0, 1.0),
 }
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 LOG_POLICIES = ("all", "failed", "none")  # failed: passing runs fly without logs, failed ones again with
 WORST_SHOWN = 5
+NOMINAL = -1  # the index of the nominal run: the test as written, nothing drawn
+TRACKING_CHECKS = ("cross_track", "altitude")  # the tracking errors the summary sets against the nominal run
 # Cores to count per flight. A lockstep flight's plant and autopilot hand frames to each other and yield the CPU
 # while they wait, so two flights on two cores beat one (`quadsitl bench campaign`, 2-core machine: 6.2 vs 5.0
 # flights/min of a 2-minute square).
@@ -173,9 +181,9 @@ def _distribution(t, var: str) -> Distribution:
 class RunTask:
     """Everything a worker needs to fly run `index` (picklable: crosses process and machine boundaries)."""
 
-    index: int
+    index: int  # NOMINAL: the nominal case
     test_path: str
-    seed: int
+    seed: int | None  # None: the test's own
     parameters: dict
     logs: str
     plots: bool
@@ -200,6 +208,11 @@ def tasks(spec: CampaignSpec, only: list[int] | None = None) -> list[RunTask]:
     return out
 
 
+def nominal_task(spec: CampaignSpec) -> RunTask:
+    """The test as written: no variable drawn, its own seed, the same logs and plots policy."""
+    return RunTask(NOMINAL, str(spec.test_path), None, {}, spec.logs, spec.plots)
+
+
 def scenario_for(task: RunTask):
     """The scenario and mission of one run: the campaign's test with the run's seed and draws applied."""
     from tools.mission_run import load_test
@@ -215,7 +228,7 @@ def scenario_for(task: RunTask):
         wind = replace(wind, mean_ned_m_s=(speed * math.cos(heading), speed * math.sin(heading), d0))
     if "turbulence_w20_m_s" in p:
         wind = replace(wind, turbulence_w20_m_s=p["turbulence_w20_m_s"])
-    scenario = replace(scenario, seed=task.seed, wind=wind)
+    scenario = replace(scenario, seed=scenario.seed if task.seed is None else task.seed, wind=wind)
     if "noise_scale" in p:
         scenario = replace(scenario, sensors=Sensors(p["noise_scale"]))
     if "battery_soc" in p:
@@ -373,11 +386,12 @@ def _duration(s: float) -> str:
 
 def execute(spec: CampaignSpec, out: Path, task_list: list[RunTask], pool, progress: bool = True) -> list[dict]:
     """Submit every task to the pool, write each run's folder as it comes back, return the results by index."""
-    bar = ProgressBar(len(task_list), progress)
+    bar = ProgressBar(sum(t.index != NOMINAL for t in task_list), progress)
     results = []
     futures = [pool.submit(t) for t in task_list]
     for result in pool.completed(futures):
-        run_dir = out / "runs" / f"{result['index']:03d}"
+        nominal = result["index"] == NOMINAL
+        run_dir = out / "nominal" if nominal else out / "runs" / f"{result['index']:03d}"
         run_dir.mkdir(parents=True, exist_ok=True)
         report = result["report"]
         if report.get("run"):
@@ -386,7 +400,8 @@ def execute(spec: CampaignSpec, out: Path, task_list: list[RunTask], pool, progr
             (run_dir / name).write_bytes(data)
         (run_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         results.append({"index": result["index"], "report": report})
-        bar.update(result)
+        if not nominal:
+            bar.update(result)
     return sorted(results, key=lambda r: r["index"])
 
 
@@ -415,7 +430,26 @@ def _limit_value(report: dict, ch: dict) -> float | None:
         return None
 
 
-def summarize(spec: CampaignSpec, results: list[dict], wall_s: float, workers: int, backend: str) -> dict:
+def against_nominal(checks: dict, nominal: dict | None) -> dict:
+    """Each check's nominal value, and its worst over the runs against it (difference and ratio)."""
+    if nominal is None:
+        return {}
+    values = {ch["name"]: ch["value"] for ch in nominal["checks"]}
+    out = {"verdict": nominal["verdict"], "passed": bool(nominal["passed"]), "checks": {}}
+    for name, c in checks.items():
+        value = values.get(name)
+        if value is None or "max" not in c:
+            continue
+        entry = {"nominal": round(value, 4), "worst": c["max"], "worst_minus_nominal": round(c["max"] - value, 4)}
+        if value > 0:
+            entry["worst_ratio"] = round(c["max"] / value, 3)
+        out["checks"][name] = entry
+    return out
+
+
+def summarize(spec: CampaignSpec, results: list[dict], wall_s: float, workers: int, backend: str,
+              nominal: dict | None = None) -> dict:
+    """The summary of the runs (`nominal`: the nominal run's report, to set the worst values against)."""
     import numpy as np
 
     reports = [r["report"] for r in results]
@@ -450,6 +484,7 @@ def summarize(spec: CampaignSpec, results: list[dict], wall_s: float, workers: i
     return {"campaign": spec.name, "spec": str(spec.path), "test": str(spec.test_path), "seed": spec.seed,
             "runs": n, "passed": passed, "failed": n - passed - errors, "errors": errors,
             "pass_rate": round(passed / n, 4) if n else 0.0, "checks": checks, "worst": worst,
+            "nominal": against_nominal(checks, nominal),
             "vary": {k: d.describe() for k, d in spec.vary.items()}, "wall_s": round(wall_s, 1),
             "flights_per_minute": round(flights_per_min, 2), "workers": workers, "backend": backend}
 
@@ -492,12 +527,23 @@ def format_summary(s: dict) -> str:
              f"({s['backend']})"]
     if s["vary"]:
         lines.append("varied: " + "; ".join(f"{k} {v}" for k, v in s["vary"].items()))
-    rows = [("check", "failed", "min", "p50", "p95", "max")]
+    nominal = s.get("nominal") or {}
+    if nominal:
+        lines.append(f"nominal case (nothing drawn): {nominal['verdict']}; the autopilot flies the nominal airframe's "
+                     "parameters in every run")
+    rows = [("check", "failed", "min", "p50", "p95", "max", "nominal", "worst ÷ nominal")]
     for name, c in s["checks"].items():
         fmt = (lambda k: f"{c[k]:.3g}" if k in c else "-")
-        rows.append((name, f"{c['failed']}/{c['judged']}", fmt("min"), fmt("p50"), fmt("p95"), fmt("max")))
+        n = nominal.get("checks", {}).get(name, {})
+        rows.append((name, f"{c['failed']}/{c['judged']}", fmt("min"), fmt("p50"), fmt("p95"), fmt("max"),
+                     f"{n['nominal']:.3g}" if n else "-", f"×{n['worst_ratio']:.2f}" if "worst_ratio" in n else "-"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines += ["  ".join(v.ljust(widths[i]) for i, v in enumerate(r)) for r in rows]
+    for name in TRACKING_CHECKS:
+        n = nominal.get("checks", {}).get(name)
+        if n:
+            lines.append(f"worst {name} error {n['worst']:.3g} m against {n['nominal']:.3g} m nominal "
+                         f"(+{n['worst_minus_nominal']:.3g} m)")
     lines.append("worst runs:")
     for w in s["worst"]:
         why = ", ".join(w["failed"]) or ("; ".join(w["reasons"]) if w["reasons"] else "passed")
@@ -548,6 +594,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
     (out / "campaign.toml").write_text(spec.text)
     task_list = tasks(spec, only)
+    if only is None:
+        task_list.insert(0, nominal_task(spec))
     if args.ray:
         pool, backend = RayPool(args.ray), f"ray {args.ray}"
     else:
@@ -559,7 +607,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         pool.close()
     wall = time.monotonic() - t0
-    summary = summarize(spec, results, wall, pool.workers, backend)
+    nominal = next((r["report"] for r in results if r["index"] == NOMINAL), None)
+    results = [r for r in results if r["index"] != NOMINAL]
+    summary = summarize(spec, results, wall, pool.workers, backend, nominal)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_csv(results, out / "runs.csv")
     if only is not None and len(results) == 1:
