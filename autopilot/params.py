@@ -213,7 +213,16 @@ _INDEX = {d.name: i for i, d in enumerate(DEFINITIONS)}
 
 def markdown() -> str:
     lines = ["# Parameters", "", "Generated from `autopilot/params.py` (`python -m autopilot.params --markdown`).",
-             "Every one is a MAVLink parameter (list/read/set, bytewise encoding); changes apply at once.", ""]
+             "Every one is a MAVLink parameter (list/read/set, bytewise encoding); changes apply at once.", "",
+             "The autopilot knows its vehicle only through these, as a PX4 does: rotor geometry (`CA_ROTORn_PX/PY/KM`,",
+             "PX4's control-allocation names), hover thrust (`MPC_THR_HOVER`), thrust curve (`THR_MDL_FAC`), rate gains",
+             "on PX4's normalized-torque scale (`MC_*RATE_*`: the mixer normalizes its allocation as PX4's",
+             "ControlAllocationPseudoInverse does) and `BAT1_N_CELLS`. `quadsitl params derive AIRFRAME` writes them for a",
+             "plant airframe as a QGroundControl `.params` file (`tools/vehicle_params.py`: the rate loops are designed in",
+             "angular acceleration and divided by the vehicle's authority, so every airframe flies); `quadsitl up`, the",
+             "Python API, mission runs and campaigns write one per instance into the run's folder and start the",
+             "autopilot with `--params FILE`. Without one, the defaults below describe the default airframe.",
+             "Order at start: defaults ← `--params` file ← values saved over MAVLink (`--param-file`) ← `--param`.", ""]
     group = None
     for d in DEFINITIONS:
         if d.group != group:
