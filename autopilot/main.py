@@ -30,11 +30,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the simulator to connect to (default 127.0.0.1:4560 + instance)")
     p.add_argument("--estimator", choices=("sensors", "truth"), default="sensors",
                    help="estimate from the sensors (default) or use the simulator's ground truth")
-    p.add_argument("--control", choices=("fast", "reference"), default="fast",
-                   help="the control cascade compiled (default) or its readable reference: the same commands")
-    p.add_argument("--filter", choices=("fast", "reference"), default="fast",
-                   help="the sensor estimator's 250 Hz part compiled (default) or its readable reference: the same "
-                        "estimate")
     p.add_argument("--script", metavar="STEPS", help="fly these steps on the sim clock, e.g. 'arm; takeoff 10; land'")
     p.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                    help="set a parameter at start (repeatable)")
@@ -75,7 +70,7 @@ def parse_param_overrides(items: list[str]) -> dict[str, float]:
 
 class Autopilot:
     def __init__(self, vehicle, params, make_estimator, plant_address, sysid: int, script=None,
-                 quiet: bool = False, param_file=None, control: str = "fast"):
+                 quiet: bool = False, param_file=None):
         from pymavlink.dialects.v20 import common as mavlink
 
         from quadsitl.mavlink import UdpLink
@@ -84,7 +79,6 @@ class Autopilot:
         self.vehicle, self.params, self.make_estimator = vehicle, params, make_estimator
         self.airframe = vehicle  # the name the log recorder and the ground link's telemetry read it by
         self.sysid = sysid
-        self.control = control
         self.quiet = quiet
         self.param_file = param_file
         self.hil = UdpLink("hil", sysid, 1, remote=plant_address, learn_peer=False)
@@ -106,12 +100,8 @@ class Autopilot:
     def _boot(self) -> None:
         """The flight software's state, fresh (at start and on PREFLIGHT_REBOOT_SHUTDOWN)."""
         from autopilot.commander import Commander
+        from autopilot.control.cascade import FlightController
         from autopilot.failsafe import Failsafes
-
-        if self.control == "fast":
-            from autopilot.control.fast import FastFlightController as FlightController
-        else:
-            from autopilot.control.cascade import FlightController
 
         self.params.forget_listeners()
         self.estimator = self.make_estimator(self.params)
@@ -326,17 +316,13 @@ def build_autopilot(args: argparse.Namespace) -> Autopilot:
     def make_estimator(p):
         if p["EST_TRUTH"]:
             return TruthEstimator()
-        if args.filter == "fast":
-            from autopilot.estimator.fast import FastComplementaryEstimator
-
-            return FastComplementaryEstimator(p)
         return ComplementaryEstimator(p)
 
     script = ScriptRunner(parse(args.script)) if args.script else None
     plant = parse_endpoint(args.plant) if args.plant else (HOST, ports.simulator)
     vehicle = vehicle_from_params(params, name, path, text)
     autopilot = Autopilot(vehicle, params, make_estimator, plant, ports.sysid, script, quiet=args.quiet,
-                          param_file=None if args.no_param_file else param_file, control=args.control)
+                          param_file=None if args.no_param_file else param_file)
     if not args.no_gcs:
         from autopilot.gcs import GroundInterface
         from quadsitl.ports import local_port_or_any

@@ -102,7 +102,7 @@ def test_a_bad_params_file_is_one_line_and_exit_2(tmp_path, content, fragment):
 def test_the_autopilot_imports_nothing_of_the_plant_or_the_tools():
     code = textwrap.dedent("""
         import sys
-        import autopilot.main, autopilot.control.cascade, autopilot.control.fast, autopilot.estimator.fast
+        import autopilot.main, autopilot.control.cascade, autopilot.estimator.complementary
         import autopilot.gcs, autopilot.vehicle
         bad = sorted(m for m in sys.modules if m.split('.')[0] in ('sitl', 'tools'))
         assert not bad, bad

@@ -1,4 +1,8 @@
-"""The control cascade: position → velocity → attitude → body rate → mixer, each a small class with its own PIDs.
+"""The control cascade: position → velocity → attitude → body rate → mixer, one implementation.
+
+Each loop is a small numba-compiled function on plain arrays, named after what it computes; `cascade_update`
+composes them for one frame and `FlightController` packs the estimate and setpoint in and the status out. Under
+NUMBA_DISABLE_JIT=1 the same source runs as plain Python: that is the readable reference (no second copy).
 
 Units: positions m and velocities m/s (NED); the velocity loop commands a kinematic acceleration (m/s²), turned into a
 thrust vector with the hover thrust (MPC_THR_HOVER, then estimated in flight); the attitude loop commands body rates
@@ -12,12 +16,33 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from autopilot.control.mixer import Mixer, rotor_geometry
-from autopilot.control.pid import Pid
+import numba
+import numpy as np
+
+from autopilot.control.mixer import mix, motor_command, normalized_allocation, rotor_geometry
+from autopilot.control.pid import N_GAINS, N_STATE as PID_STATE, D_TERM, P_TERM, gains_row, pid_reset, pid_update
 from autopilot.params import Params
 
 G = 9.80665
 NAN = float("nan")
+PID_NAMES = ("rate_roll", "rate_pitch", "rate_yaw", "vel_n", "vel_e", "vel_d")  # rows of the PID arrays
+RATE_ROLL, VEL_N = 0, 3
+
+# the input vector: the estimate, the frame's dt, then the setpoint in one of two layouts
+(I_POS, I_VEL, I_ACC_D, I_Q, I_RATES, I_DT, I_KIND) = (0, 3, 6, 7, 11, 14, 15)
+KIND_TRAJECTORY, KIND_ATTITUDE = 0.0, 1.0
+(I_SP_POS, I_SP_VEL, I_SP_ACC, I_SP_YAW, I_SP_YAW_RATE, I_SP_SPEED_XY, I_SP_HAS_LINE, I_SP_LINE, I_SP_SPEED_UP,
+ I_SP_SPEED_DOWN) = (16, 19, 22, 25, 26, 27, 28, 29, 31, 32)  # TrajectorySetpoint
+I_ATT_Q, I_ATT_THRUST, I_ATT_YAW_RATE, I_ATT_HAS_RATES, I_ATT_RATES = 16, 20, 21, 22, 23  # AttitudeSetpoint
+N_INPUTS = 33
+# the configuration vector, from the parameters (the PID gains are an array of their own)
+(C_ROLL_P, C_PITCH_P, C_YAW_P, C_YAW_WEIGHT, C_ROLLRATE_MAX, C_PITCHRATE_MAX, C_YAWRATE_MAX, C_XY_VEL_MAX, C_XY_P,
+ C_ACC_HOR, C_Z_P, C_Z_VEL_UP, C_Z_VEL_DN, C_ACC_HOR_MAX, C_TAN_TILT, C_THR_MIN, C_THR_MAX, C_USE_HTE, C_THR_HOVER,
+ C_THR_MDL_FAC, C_IDLE, N_CONFIG) = range(22)
+# the state vector besides the PIDs': hover thrust, held heading, whether the mixer saturated last frame
+S_HOVER, S_YAW_HOLD, S_HAS_YAW_HOLD, S_SATURATED, N_CASCADE_STATE = range(5)
+# the output vector: motor commands (n), rotor thrust fractions (n), then these
+O_V_SP, O_A_SP, O_Q_SP, O_RATES_SP, O_TORQUE, O_COLLECTIVE, N_STATUS = 0, 3, 6, 10, 13, 16, 17
 
 
 @dataclass
@@ -62,315 +87,355 @@ class ControlStatus:
     pid_terms: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
 
-def _quat_mul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+# --- quaternions ---------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def quat_multiply(aw, ax, ay, az, bw, bx, by, bz):
     return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _quat_conj(q):
-    return (q[0], -q[1], -q[2], -q[3])
+@numba.njit(cache=True)
+def body_z(w, x, y, z):
+    """The body z axis (down through the floor) in world axes: the third column of R(q)."""
+    return 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
 
 
-def _body_z(q):
-    w, x, y, z = q
-    return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
-
-
-def yaw_of(q) -> float:
-    w, x, y, z = q
+@numba.njit(cache=True)
+def heading(w, x, y, z):
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def attitude_from_thrust(thrust_ned: tuple[float, float, float], yaw: float) -> tuple[float, float, float, float]:
-    """The attitude whose body −z points along the thrust vector, with the given yaw (PX4 bodyzToAttitude)."""
-    n = math.sqrt(sum(c * c for c in thrust_ned))
+def yaw_of(q) -> float:
+    """Heading of the attitude q (rad)."""
+    return heading(q[0], q[1], q[2], q[3])
+
+
+@numba.njit(cache=True)
+def thrust_to_attitude(t0, t1, t2, yaw):
+    """The attitude whose body −z points along the thrust vector (NED), with the given yaw (PX4 bodyzToAttitude)."""
+    n = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
     if n < 1e-9:
-        zb = (0.0, 0.0, 1.0)
+        z0, z1, z2 = 0.0, 0.0, 1.0
     else:
-        zb = tuple(-c / n for c in thrust_ned)
-    yc = (-math.sin(yaw), math.cos(yaw), 0.0)
-    xb = (yc[1] * zb[2] - yc[2] * zb[1], yc[2] * zb[0] - yc[0] * zb[2], yc[0] * zb[1] - yc[1] * zb[0])
-    nx = math.sqrt(sum(c * c for c in xb))
+        z0, z1, z2 = -t0 / n, -t1 / n, -t2 / n
+    c0, c1, c2 = -math.sin(yaw), math.cos(yaw), 0.0
+    x0, x1, x2 = c1 * z2 - c2 * z1, c2 * z0 - c0 * z2, c0 * z1 - c1 * z0
+    nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
     if nx < 1e-6:  # thrust horizontal along the yaw axis: any x will do
-        xb = (0.0, 0.0, 1.0)
-        nx = 1.0
-    xb = tuple(c / nx for c in xb)
-    yb = (zb[1] * xb[2] - zb[2] * xb[1], zb[2] * xb[0] - zb[0] * xb[2], zb[0] * xb[1] - zb[1] * xb[0])
-    # rotation matrix columns xb, yb, zb → quaternion
-    m00, m11, m22 = xb[0], yb[1], zb[2]
-    tr = m00 + m11 + m22
+        x0, x1, x2, nx = 0.0, 0.0, 1.0, 1.0
+    x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    # rotation matrix columns x, y, z → quaternion
+    tr = x0 + y1 + z2
     if tr > 0:
         s = math.sqrt(tr + 1.0) * 2
-        q = (0.25 * s, (yb[2] - zb[1]) / s, (zb[0] - xb[2]) / s, (xb[1] - yb[0]) / s)
-    elif m00 > m11 and m00 > m22:
-        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
-        q = ((yb[2] - zb[1]) / s, 0.25 * s, (yb[0] + xb[1]) / s, (zb[0] + xb[2]) / s)
-    elif m11 > m22:
-        s = math.sqrt(1.0 + m11 - m00 - m22) * 2
-        q = ((zb[0] - xb[2]) / s, (yb[0] + xb[1]) / s, 0.25 * s, (zb[1] + yb[2]) / s)
+        w, x, y, z = 0.25 * s, (y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s
+    elif x0 > y1 and x0 > z2:
+        s = math.sqrt(1.0 + x0 - y1 - z2) * 2
+        w, x, y, z = (y2 - z1) / s, 0.25 * s, (y0 + x1) / s, (z0 + x2) / s
+    elif y1 > z2:
+        s = math.sqrt(1.0 + y1 - x0 - z2) * 2
+        w, x, y, z = (z0 - x2) / s, (y0 + x1) / s, 0.25 * s, (z1 + y2) / s
     else:
-        s = math.sqrt(1.0 + m22 - m00 - m11) * 2
-        q = ((xb[1] - yb[0]) / s, (zb[0] + xb[2]) / s, (zb[1] + yb[2]) / s, 0.25 * s)
-    return q if q[0] >= 0 else tuple(-c for c in q)
+        s = math.sqrt(1.0 + z2 - x0 - y1) * 2
+        w, x, y, z = (x1 - y0) / s, (z0 + x2) / s, (z1 + y2) / s, 0.25 * s
+    if w < 0:
+        return -w, -x, -y, -z
+    return w, x, y, z
 
 
-class RateController:
-    """Body-rate PIDs → normalized torque (PX4 RateControl: K·(P·e + I·∫e − D·ω̇), the integrator limited)."""
-
-    def __init__(self, params: Params):
-        self.pids = [Pid(0, 0, 0), Pid(0, 0, 0), Pid(0, 0, 0)]
-        self.configure(params)
-
-    def configure(self, p: Params) -> None:
-        for pid, axis, lim in zip(self.pids, ("ROLL", "PITCH", "YAW"), ("RR", "PR", "YR")):
-            k = p[f"MC_{axis}RATE_K"]
-            pid.kp, pid.ki, pid.kd = k * p[f"MC_{axis}RATE_P"], k * p[f"MC_{axis}RATE_I"], k * p[f"MC_{axis}RATE_D"]
-            pid.integral_limit = p[f"MC_{lim}_INT_LIM"]
-            pid.d_cutoff_hz = p["IMU_DGYRO_CUTOFF"]
-
-    def reset(self) -> None:
-        for pid in self.pids:
-            pid.reset()
-
-    def update(self, rates_sp, rates, dt: float, saturated: bool) -> list[float]:
-        """Normalized torque (FRD); `saturated`: the mixer could not deliver the last one, so the integrators hold."""
-        return [pid.update(sp, rate, dt, hold_integral=saturated) for pid, sp, rate in zip(self.pids, rates_sp, rates)]
+def attitude_from_thrust(thrust_ned, yaw: float) -> tuple[float, float, float, float]:
+    """thrust_to_attitude for a thrust vector given as a sequence."""
+    return thrust_to_attitude(float(thrust_ned[0]), float(thrust_ned[1]), float(thrust_ned[2]), float(yaw))
 
 
-class AttitudeController:
-    """Quaternion attitude control with reduced yaw priority (Brescianini et al., as PX4's AttitudeControl)."""
+# --- the loops ------------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def velocity_setpoint(inp, cfg, out):
+    """Position P → velocity setpoint (m/s, NED, into out) and the acceleration feed-forward that goes with it.
 
-    def __init__(self, params: Params):
-        self.configure(params)
+    Towards a horizontal position target the speed is s(d) = min(Kp·d, √(2·a·d), limit) along the line to it, so
+    the vehicle brakes in time; the feed-forward is ds/dt = s′(d)·ḋ, which keeps the velocity loop from lagging.
+    Along a mission leg (line_start) the cross-track error is flown back onto the line with the same Kp.
+    """
+    a0, a1, a2 = inp[I_SP_ACC], inp[I_SP_ACC + 1], inp[I_SP_ACC + 2]
+    a0 = a0 if math.isfinite(a0) else 0.0
+    a1 = a1 if math.isfinite(a1) else 0.0
+    a2 = a2 if math.isfinite(a2) else 0.0
+    v0, v1, v2 = 0.0, 0.0, 0.0
+    limit = cfg[C_XY_VEL_MAX]
+    if inp[I_SP_SPEED_XY] != 0.0:
+        limit = min(limit, inp[I_SP_SPEED_XY])
+    px, py, pz = inp[I_SP_POS], inp[I_SP_POS + 1], inp[I_SP_POS + 2]
+    svx, svy, svz = inp[I_SP_VEL], inp[I_SP_VEL + 1], inp[I_SP_VEL + 2]
+    if math.isfinite(px) and math.isfinite(py):
+        dn, de = px - inp[I_POS], py - inp[I_POS + 1]
+        d = math.hypot(dn, de)
+        cross0, cross1 = 0.0, 0.0
+        if inp[I_SP_HAS_LINE] != 0.0:
+            ln, le = px - inp[I_SP_LINE], py - inp[I_SP_LINE + 1]
+            length = math.hypot(ln, le)
+            if length > 1.0 and d > 0.5:
+                un, ue = ln / length, le / length
+                along = dn * un + de * ue  # distance left along the line
+                cross0, cross1 = -(dn - along * un), -(de - along * ue)  # from the line to the vehicle
+                dn, de, d = along * un, along * ue, abs(along)
+        if d > 1e-6:
+            kp, acc = cfg[C_XY_P], cfg[C_ACC_HOR]
+            speed, slope = kp * d, kp  # the smallest of the three speeds, and its slope ds/dd
+            braking = math.sqrt(2.0 * acc * d)
+            if braking < speed:
+                speed, slope = braking, acc / max(braking, 1e-6)
+            if limit < speed:
+                speed, slope = limit, 0.0
+            un, ue = dn / d, de / d
+            closing = inp[I_VEL] * un + inp[I_VEL + 1] * ue
+            v0, v1 = speed * un - kp * cross0, speed * ue - kp * cross1
+            a0 -= slope * closing * un
+            a1 -= slope * closing * ue
+        if math.isfinite(svx):
+            v0 += svx
+        if math.isfinite(svy):
+            v1 += svy
+    else:  # no horizontal position: follow the velocity; NaN leaves the axis uncontrolled (level, drifting)
+        v0, v1 = svx, svy
+        speed = math.hypot(v0, v1)
+        if speed > limit:
+            v0, v1 = v0 * limit / speed, v1 * limit / speed
+    if math.isfinite(pz):
+        v2 = cfg[C_Z_P] * (pz - inp[I_POS + 2]) + (svz if math.isfinite(svz) else 0.0)
+    elif math.isfinite(svz):
+        v2 = svz
+    up, down = cfg[C_Z_VEL_UP], cfg[C_Z_VEL_DN]
+    if inp[I_SP_SPEED_UP] != 0.0:
+        up = min(up, inp[I_SP_SPEED_UP])
+    if inp[I_SP_SPEED_DOWN] != 0.0:
+        down = min(down, inp[I_SP_SPEED_DOWN])
+    out[O_V_SP], out[O_V_SP + 1], out[O_V_SP + 2] = v0, v1, max(-up, min(down, v2))
+    return a0, a1, a2
 
-    def configure(self, p: Params) -> None:
-        self.gains = (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])
-        self.yaw_weight = p["MC_YAW_WEIGHT"]
-        self.limits = (p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"])
 
-    def update(self, q, q_sp, yaw_rate_ff: float = 0.0) -> list[float]:
-        e_z, e_z_d = _body_z(q), _body_z(q_sp)
-        # the tilt-only rotation taking the current thrust axis to the desired one (world frame)
-        dot = sum(a * b for a, b in zip(e_z, e_z_d))
-        cross = (e_z[1] * e_z_d[2] - e_z[2] * e_z_d[1], e_z[2] * e_z_d[0] - e_z[0] * e_z_d[2],
-                 e_z[0] * e_z_d[1] - e_z[1] * e_z_d[0])
-        w = 1.0 + dot
-        if w < 1e-6:  # opposite axes: take the full attitude setpoint
-            q_red = q_sp
+@numba.njit(cache=True)
+def thrust_vector(inp, cfg, gains, pids, st, ff0, ff1, ff2, out):
+    """Velocity PIDs → acceleration (m/s², into out) → thrust vector (NED, fraction of full thrust), with the
+    horizontal acceleration, tilt and collective limits."""
+    dt = inp[I_DT]
+    acc = np.empty(3)
+    ffs = (ff0, ff1, ff2)
+    for axis in range(3):
+        sp, ff = out[O_V_SP + axis], ffs[axis]
+        if math.isfinite(sp):
+            acc[axis] = pid_update(gains, pids, VEL_N + axis, sp, inp[I_VEL + axis], dt, ff, False, math.nan)
+        else:  # an uncontrolled axis: only the feed-forward (none: stay level)
+            pid_reset(gains, pids, VEL_N + axis, 0.0)
+            acc[axis] = ff
+    a0, a1, a2 = acc[0], acc[1], acc[2]
+    a_max = cfg[C_ACC_HOR_MAX]
+    horizontal = math.hypot(a0, a1)
+    if horizontal > a_max:
+        a0, a1 = a0 * a_max / horizontal, a1 * a_max / horizontal
+    tilt_cap = max(0.0, G - a2) * cfg[C_TAN_TILT]  # tilt limit: |a_xy| ≤ (g − a_z)·tan(tilt_max)
+    horizontal = math.hypot(a0, a1)
+    if horizontal > tilt_cap:
+        a0, a1 = (a0 * tilt_cap / horizontal, a1 * tilt_cap / horizontal) if horizontal > 0 else (0.0, 0.0)
+    out[O_A_SP], out[O_A_SP + 1], out[O_A_SP + 2] = a0, a1, a2
+    scale = st[S_HOVER] / G
+    t0, t1, t2 = a0 * scale, a1 * scale, (a2 - G) * scale
+    t_min, t_max = cfg[C_THR_MIN], cfg[C_THR_MAX]  # collective limits: the vertical part first, then the horizontal
+    t2 = min(-t_min, max(-t_max, t2))
+    room = math.sqrt(max(t_max * t_max - t2 * t2, 0.0))
+    horizontal = math.hypot(t0, t1)
+    if horizontal > room:
+        t0, t1 = t0 * room / horizontal, t1 * room / horizontal
+    return t0, t1, t2
+
+
+@numba.njit(cache=True)
+def attitude_rates(inp, cfg, sw, sx, sy, sz, yaw_rate_ff, out):
+    """Quaternion attitude control with reduced yaw priority (Brescianini et al., as PX4's AttitudeControl):
+    body-rate setpoint (rad/s, into out) for the attitude setpoint (sw, sx, sy, sz)."""
+    w, x, y, z = inp[I_Q], inp[I_Q + 1], inp[I_Q + 2], inp[I_Q + 3]
+    e0, e1, e2 = body_z(w, x, y, z)
+    d0, d1, d2 = body_z(sw, sx, sy, sz)
+    # the tilt-only rotation taking the current thrust axis to the desired one (world frame)
+    c0, c1, c2 = e1 * d2 - e2 * d1, e2 * d0 - e0 * d2, e0 * d1 - e1 * d0
+    v = 1.0 + e0 * d0 + e1 * d1 + e2 * d2
+    if v < 1e-6:  # opposite axes: take the full attitude setpoint
+        rw, rx, ry, rz = sw, sx, sy, sz
+    else:
+        n = math.sqrt(v * v + c0 * c0 + c1 * c1 + c2 * c2)
+        rw, rx, ry, rz = quat_multiply(v / n, c0 / n, c1 / n, c2 / n, w, x, y, z)
+    # add back a share of the yaw error
+    mw, mx, my, mz = quat_multiply(rw, -rx, -ry, -rz, sw, sx, sy, sz)
+    qw = max(-1.0, min(1.0, abs(mw)))
+    qz = max(-1.0, min(1.0, mz if mw >= 0 else -mz))
+    yw = cfg[C_YAW_WEIGHT]
+    tw, tx, ty, tz = quat_multiply(rw, rx, ry, rz, math.cos(yw * math.acos(qw)), 0.0, 0.0, math.sin(yw * math.asin(qz)))
+    ew, ex, ey, ez = quat_multiply(w, -x, -y, -z, tw, tx, ty, tz)
+    sign = 1.0 if ew >= 0 else -1.0
+    r0, r1, r2 = 2.0 * sign * ex * cfg[C_ROLL_P], 2.0 * sign * ey * cfg[C_PITCH_P], 2.0 * sign * ez * cfg[C_YAW_P]
+    if yaw_rate_ff != 0.0:  # the yaw-rate feed-forward, in body axes
+        b0, b1, b2 = body_z(w, -x, -y, -z)  # world z in body axes
+        r0, r1, r2 = r0 + yaw_rate_ff * b0, r1 + yaw_rate_ff * b1, r2 + yaw_rate_ff * b2
+    out[O_RATES_SP] = max(-cfg[C_ROLLRATE_MAX], min(cfg[C_ROLLRATE_MAX], r0))
+    out[O_RATES_SP + 1] = max(-cfg[C_PITCHRATE_MAX], min(cfg[C_PITCHRATE_MAX], r1))
+    out[O_RATES_SP + 2] = max(-cfg[C_YAWRATE_MAX], min(cfg[C_YAWRATE_MAX], r2))
+
+
+@numba.njit(cache=True)
+def estimate_hover(inp, cfg, st, collective):
+    """Refine the hover thrust: a_up = (T/T_hover − 1)·g in steady flight (PX4 mc_hover_thrust_estimator idea)."""
+    if cfg[C_USE_HTE] == 0.0:
+        st[S_HOVER] = cfg[C_THR_HOVER]
+        return
+    a_up = -inp[I_ACC_D]
+    tilt_cos = body_z(inp[I_Q], inp[I_Q + 1], inp[I_Q + 2], inp[I_Q + 3])[2]
+    if collective <= 0.05 or tilt_cos < 0.7 or abs(a_up) > 3.0:
+        return
+    instant = collective * tilt_cos * G / (G + a_up)
+    hover = st[S_HOVER] + min(1.0, inp[I_DT] / 2.0) * (instant - st[S_HOVER])
+    st[S_HOVER] = max(0.05, min(0.9, hover))
+
+
+@numba.njit(cache=True)
+def rate_torques(inp, gains, pids, st, out):
+    """Body-rate PIDs → normalized torque (PX4 RateControl: K·(P·e + I·∫e − D·ω̇)); the integrators hold while the
+    mixer could not deliver the last frame's torque."""
+    hold = st[S_SATURATED] != 0.0
+    for axis in range(3):
+        out[O_TORQUE + axis] = pid_update(gains, pids, RATE_ROLL + axis, out[O_RATES_SP + axis], inp[I_RATES + axis],
+                                          inp[I_DT], 0.0, hold, math.nan)
+
+
+@numba.njit(cache=True)
+def cascade_update(inp, cfg, gains, pids, allocation, st, out):
+    """One frame: the estimate and setpoint in `inp` → motor commands, rotor thrusts and the status into `out`."""
+    n = allocation.shape[1]
+    o = out[2 * n:]
+    if inp[I_KIND] == KIND_TRAJECTORY:
+        ff0, ff1, ff2 = velocity_setpoint(inp, cfg, o)
+        t0, t1, t2 = thrust_vector(inp, cfg, gains, pids, st, ff0, ff1, ff2, o)
+        yaw = inp[I_SP_YAW]
+        if not math.isfinite(yaw):  # keep the heading
+            if st[S_HAS_YAW_HOLD] == 0.0:
+                st[S_YAW_HOLD] = heading(inp[I_Q], inp[I_Q + 1], inp[I_Q + 2], inp[I_Q + 3])
+                st[S_HAS_YAW_HOLD] = 1.0
+            yaw = st[S_YAW_HOLD]
         else:
-            n = math.sqrt(w * w + sum(c * c for c in cross))
-            q_red = _quat_mul((w / n, cross[0] / n, cross[1] / n, cross[2] / n), q)
-        # add back a share of the yaw error
-        q_mix = _quat_mul(_quat_conj(q_red), q_sp)
-        qw = max(-1.0, min(1.0, q_mix[0] if q_mix[0] >= 0 else -q_mix[0]))
-        qz = max(-1.0, min(1.0, q_mix[3] if q_mix[0] >= 0 else -q_mix[3]))
-        yw = self.yaw_weight
-        q_target = _quat_mul(q_red, (math.cos(yw * math.acos(qw)), 0.0, 0.0, math.sin(yw * math.asin(qz))))
-        qe = _quat_mul(_quat_conj(q), q_target)
-        sign = 1.0 if qe[0] >= 0 else -1.0
-        rates = [2.0 * sign * qe[i + 1] * k for i, k in enumerate(self.gains)]
-        # yaw-rate feed-forward, expressed in body axes
-        if yaw_rate_ff:
-            zb = _body_z(_quat_conj(q))  # world z in body axes
-            rates = [r + yaw_rate_ff * c for r, c in zip(rates, zb)]
-        return [max(-lim, min(lim, r)) for r, lim in zip(rates, self.limits)]
-
-
-class PositionVelocityController:
-    """Position P → velocity PID → acceleration → thrust vector, with the tilt and thrust limits and hover thrust."""
-
-    def __init__(self, params: Params, initial_hover: float):
-        self.xy = [Pid(0), Pid(0)]
-        self.z = Pid(0)
-        self.hover = initial_hover
-        self.configure(params)
-
-    def configure(self, p: Params) -> None:
-        self.p = p
-        for pid in self.xy:
-            pid.kp, pid.ki, pid.kd = p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_D_ACC"]
-            pid.integral_limit = p["MPC_VEL_I_LIM"]
-            pid.d_cutoff_hz = 5.0
-            pid.integrate_within = 1.0  # m/s: the integrator learns steady disturbances, not manoeuvres
-        self.z.kp, self.z.ki, self.z.kd = p["MPC_Z_VEL_P_ACC"], p["MPC_Z_VEL_I_ACC"], p["MPC_Z_VEL_D_ACC"]
-        self.z.integral_limit = p["MPC_VEL_I_LIM"]
-        self.z.d_cutoff_hz = 5.0
-
-    def reset(self) -> None:
-        for pid in (*self.xy, self.z):
-            pid.reset()
-
-    def velocity_setpoint(self, est, sp: TrajectorySetpoint) -> tuple[list[float], list[float]]:
-        """Velocity setpoint (m/s, NED) and the acceleration feed-forward (m/s²) that goes with it.
-
-        Towards a horizontal position target the speed is s(d) = min(Kp·d, √(2·a·d), limit) along the line to it, so
-        the vehicle brakes in time; the feed-forward is ds/dt = s′(d)·ḋ, which keeps the velocity loop from lagging.
-        """
-        p = self.p
-        a_ff = [c if math.isfinite(c) else 0.0 for c in sp.acceleration]
-        v = [0.0, 0.0, 0.0]
-        limit = min(p["MPC_XY_VEL_MAX"], sp.speed_xy) if sp.speed_xy else p["MPC_XY_VEL_MAX"]
-        if math.isfinite(sp.position[0]) and math.isfinite(sp.position[1]):
-            dn, de = sp.position[0] - est.position[0], sp.position[1] - est.position[1]
-            d = math.hypot(dn, de)
-            cross = (0.0, 0.0)
-            if sp.line_start is not None:
-                ln, le = sp.position[0] - sp.line_start[0], sp.position[1] - sp.line_start[1]
-                length = math.hypot(ln, le)
-                if length > 1.0 and d > 0.5:
-                    un, ue = ln / length, le / length
-                    along = dn * un + de * ue  # distance left along the line
-                    cross = (-(dn - along * un), -(de - along * ue))  # from the line to the vehicle
-                    dn, de, d = along * un, along * ue, abs(along)
-            if d > 1e-6:
-                kp, acc = p["MPC_XY_P"], p["MPC_ACC_HOR"]
-                speeds = ((kp * d, kp), (math.sqrt(2.0 * acc * d), acc / max(math.sqrt(2.0 * acc * d), 1e-6)),
-                          (limit, 0.0))
-                speed, slope = min(speeds)
-                un, ue = dn / d, de / d
-                closing = est.velocity[0] * un + est.velocity[1] * ue
-                v[0], v[1] = speed * un - kp * cross[0], speed * ue - kp * cross[1]
-                a_ff[0] -= slope * closing * un
-                a_ff[1] -= slope * closing * ue
-            for i in (0, 1):
-                if math.isfinite(sp.velocity[i]):
-                    v[i] += sp.velocity[i]
-        else:  # no horizontal position: follow the velocity; NaN leaves the axis uncontrolled (level, drifting)
-            v[0], v[1] = sp.velocity[0], sp.velocity[1]
-            speed = math.hypot(v[0], v[1])
-            if speed > limit:
-                v[0], v[1] = v[0] * limit / speed, v[1] * limit / speed
-        if math.isfinite(sp.position[2]):
-            v[2] = p["MPC_Z_P"] * (sp.position[2] - est.position[2]) + (sp.velocity[2] if math.isfinite(
-                sp.velocity[2]) else 0.0)
-        elif math.isfinite(sp.velocity[2]):
-            v[2] = sp.velocity[2]
-        up = min(p["MPC_Z_VEL_MAX_UP"], sp.speed_up) if sp.speed_up else p["MPC_Z_VEL_MAX_UP"]
-        down = min(p["MPC_Z_VEL_MAX_DN"], sp.speed_down) if sp.speed_down else p["MPC_Z_VEL_MAX_DN"]
-        v[2] = max(-up, min(down, v[2]))
-        return v, a_ff
-
-    def thrust_vector(self, est, v_sp, a_ff, dt: float, status: ControlStatus) -> tuple[float, float, float]:
-        """Velocity PIDs → acceleration → thrust vector (NED, as a fraction of full thrust)."""
-        p = self.p
-        a = []
-        for pid, sp, v, ff in zip((*self.xy, self.z), v_sp, est.velocity, a_ff):
-            if math.isfinite(sp):
-                a.append(pid.update(sp, v, dt, feedforward=ff))
-            else:  # an uncontrolled axis: only the feed-forward (none: stay level)
-                pid.reset()
-                a.append(ff)
-        a_max = p["MPC_ACC_HOR_MAX"]
-        horizontal = math.hypot(a[0], a[1])
-        if horizontal > a_max:
-            a[0], a[1] = a[0] * a_max / horizontal, a[1] * a_max / horizontal
-        # tilt limit: |a_xy| ≤ (g − a_z)·tan(tilt_max)
-        tilt_cap = max(0.0, G - a[2]) * math.tan(p["MPC_TILTMAX_AIR"])
-        horizontal = math.hypot(a[0], a[1])
-        if horizontal > tilt_cap:
-            a[0], a[1] = (a[0] * tilt_cap / horizontal, a[1] * tilt_cap / horizontal) if horizontal > 0 else (0, 0)
-        status.acceleration_sp = a
-        scale = self.hover / G
-        thrust = [a[0] * scale, a[1] * scale, (a[2] - G) * scale]
-        # collective limits: keep the vertical part first, shorten the horizontal one
-        t_min, t_max = p["MPC_THR_MIN"], p["MPC_THR_MAX"]
-        vertical = min(-t_min, max(-t_max, thrust[2]))
-        thrust[2] = vertical
-        room = math.sqrt(max(t_max * t_max - vertical * vertical, 0.0))
-        horizontal = math.hypot(thrust[0], thrust[1])
-        if horizontal > room:
-            thrust[0], thrust[1] = thrust[0] * room / horizontal, thrust[1] * room / horizontal
-        return thrust[0], thrust[1], thrust[2]
-
-    def estimate_hover(self, collective: float, est, dt: float) -> None:
-        """Refine the hover thrust: a_up = (T/T_hover − 1)·g in steady flight (PX4 mc_hover_thrust_estimator idea)."""
-        if not self.p["MPC_USE_HTE"]:
-            self.hover = self.p["MPC_THR_HOVER"]
-            return
-        a_up = -est.acceleration[2]
-        tilt_cos = _body_z(est.q)[2]
-        if collective <= 0.05 or tilt_cos < 0.7 or abs(a_up) > 3.0:
-            return
-        instant = collective * tilt_cos * G / (G + a_up)
-        self.hover += min(1.0, dt / 2.0) * (instant - self.hover)
-        self.hover = max(0.05, min(0.9, self.hover))
+            st[S_HAS_YAW_HOLD] = 0.0
+        sw, sx, sy, sz = thrust_to_attitude(t0, t1, t2, yaw)
+        collective = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        attitude_rates(inp, cfg, sw, sx, sy, sz, inp[I_SP_YAW_RATE], o)
+        estimate_hover(inp, cfg, st, collective)
+    else:
+        sw, sx, sy, sz = inp[I_ATT_Q], inp[I_ATT_Q + 1], inp[I_ATT_Q + 2], inp[I_ATT_Q + 3]
+        collective = inp[I_ATT_THRUST]
+        if inp[I_ATT_HAS_RATES] != 0.0:
+            for i in range(3):
+                o[O_RATES_SP + i] = inp[I_ATT_RATES + i]
+        else:
+            attitude_rates(inp, cfg, sw, sx, sy, sz, inp[I_ATT_YAW_RATE], o)
+    o[O_Q_SP], o[O_Q_SP + 1], o[O_Q_SP + 2], o[O_Q_SP + 3] = sw, sx, sy, sz
+    o[O_COLLECTIVE] = collective
+    rate_torques(inp, gains, pids, st, o)
+    fractions = out[n:2 * n]
+    saturated = mix(allocation, o[O_TORQUE], o[O_TORQUE + 1], o[O_TORQUE + 2], collective, fractions)
+    st[S_SATURATED] = 1.0 if saturated else 0.0
+    for i in range(n):
+        out[i] = motor_command(fractions[i], cfg[C_THR_MDL_FAC], cfg[C_IDLE])
 
 
 class FlightController:
-    """The whole cascade for one vehicle."""
+    """The whole cascade for one vehicle: parameters in, the frame's arrays packed, the status unpacked."""
 
     def __init__(self, params: Params, rotor_count: int):
-        self.params = params
-        self.mixer = Mixer(rotor_geometry(params, rotor_count), params["THR_MDL_FAC"])
-        hover = params["MPC_THR_HOVER"]
-        self.position = PositionVelocityController(params, hover)
-        self.attitude = AttitudeController(params)
-        self.rate = RateController(params)
-        self.status = ControlStatus(hover_thrust=hover)
-        self._yaw_hold: float | None = None
+        self.params, self.n = params, rotor_count
+        self.gains, self.pids = np.zeros((len(PID_NAMES), N_GAINS)), np.zeros((len(PID_NAMES), PID_STATE))
+        self.cfg, self.st = np.zeros(N_CONFIG), np.zeros(N_CASCADE_STATE)
+        self.allocation = np.zeros((4, rotor_count))
+        self._inp, self._out = np.zeros(N_INPUTS), np.zeros(2 * rotor_count + N_STATUS)
+        self.configure()
+        self.st[S_HOVER] = params["MPC_THR_HOVER"]
+        self.status = ControlStatus(hover_thrust=params["MPC_THR_HOVER"])
         params.on_change(self._param_changed)
+        # compile (or load from numba's cache) now, not at the first frame in flight: that takes a while, which in
+        # real-time mode would hold the commands back just as the vehicle takes off
+        cascade_update(self._inp.copy(), self.cfg, self.gains, self.pids.copy(), self.allocation, self.st.copy(),
+                       self._out.copy())
+
+    def configure(self) -> None:
+        """The gains, limits and allocation from the parameters (at start and whenever one changes)."""
+        p = self.params
+        for k, axis in enumerate(("ROLL", "PITCH", "YAW")):
+            gain = p[f"MC_{axis}RATE_K"]
+            self.gains[RATE_ROLL + k] = gains_row(gain * p[f"MC_{axis}RATE_P"], gain * p[f"MC_{axis}RATE_I"],
+                                                  gain * p[f"MC_{axis}RATE_D"],
+                                                  integral_limit=p[f"MC_{axis[0]}R_INT_LIM"],
+                                                  d_cutoff_hz=p["IMU_DGYRO_CUTOFF"])
+        for k in range(2):  # the integrator learns steady disturbances (within 1 m/s), not manoeuvres
+            self.gains[VEL_N + k] = gains_row(p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_D_ACC"],
+                                              integral_limit=p["MPC_VEL_I_LIM"], d_cutoff_hz=5.0,
+                                              integrate_within=1.0)
+        self.gains[VEL_N + 2] = gains_row(p["MPC_Z_VEL_P_ACC"], p["MPC_Z_VEL_I_ACC"], p["MPC_Z_VEL_D_ACC"],
+                                          integral_limit=p["MPC_VEL_I_LIM"], d_cutoff_hz=5.0)
+        self.cfg[:] = (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"], p["MC_YAW_WEIGHT"], p["MC_ROLLRATE_MAX"],
+                       p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"], p["MPC_XY_VEL_MAX"], p["MPC_XY_P"],
+                       p["MPC_ACC_HOR"], p["MPC_Z_P"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
+                       p["MPC_ACC_HOR_MAX"], math.tan(p["MPC_TILTMAX_AIR"]), p["MPC_THR_MIN"], p["MPC_THR_MAX"],
+                       1.0 if p["MPC_USE_HTE"] else 0.0, p["MPC_THR_HOVER"], p["THR_MDL_FAC"], p["MOT_IDLE"])
+        self.allocation[:] = normalized_allocation(rotor_geometry(p, self.n)).T
 
     def _param_changed(self, name: str, value: float) -> None:
-        self.position.configure(self.params)
-        self.attitude.configure(self.params)
-        self.rate.configure(self.params)
-        if name == "THR_MDL_FAC":
-            self.mixer.thrust_model_factor = value
-        elif name.startswith("CA_ROTOR") and name != "CA_ROTOR_COUNT":
-            self.mixer.configure(rotor_geometry(self.params, self.mixer.n))
+        self.configure()
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the mixer could not deliver the last frame's demand."""
+        return bool(self.st[S_SATURATED])
 
     def reset(self) -> None:
         """Forget integrators and held headings (on arming, mode changes of the controlled level, landing)."""
-        self.position.reset()
-        self.rate.reset()
-        self._yaw_hold = None
+        for k in range(len(PID_NAMES)):
+            pid_reset(self.gains, self.pids, k, 0.0)
+        self.st[S_HAS_YAW_HOLD] = 0.0
 
     def idle(self) -> list[float]:
         """Armed on the ground: motors at idle, loops held in reset."""
         self.reset()
-        idle = self.params["MOT_IDLE"]
-        self.status.motors = [idle] * self.mixer.n
+        self.status.motors = [self.params["MOT_IDLE"]] * self.n
         self.status.collective = 0.0
         return self.status.motors
 
     def update(self, est, sp, dt: float) -> list[float]:
-        st = self.status
-        if isinstance(sp, TrajectorySetpoint):
-            v_sp, a_ff = self.position.velocity_setpoint(est, sp)
-            st.position_sp, st.velocity_sp = list(sp.position), v_sp
-            thrust = self.position.thrust_vector(est, v_sp, a_ff, dt, st)
-            yaw = sp.yaw
-            if not math.isfinite(yaw):
-                if self._yaw_hold is None:
-                    self._yaw_hold = yaw_of(est.q)
-                yaw = self._yaw_hold
-            else:
-                self._yaw_hold = None
-            q_sp = attitude_from_thrust(thrust, yaw)
-            collective = math.sqrt(sum(c * c for c in thrust))
-            yaw_rate_ff = sp.yaw_rate
-            rates_sp = self.attitude.update(est.q, q_sp, yaw_rate_ff)
-            self.position.estimate_hover(collective, est, dt)
+        x, st = self._inp, self.status
+        x[0:16] = (*est.position, *est.velocity, est.acceleration[2], *est.q, *est.rates, dt, KIND_TRAJECTORY)
+        trajectory = isinstance(sp, TrajectorySetpoint)
+        if trajectory:
+            line = sp.line_start
+            x[16:33] = (*sp.position, *sp.velocity, *sp.acceleration, sp.yaw, sp.yaw_rate, sp.speed_xy or 0.0,
+                        0.0 if line is None else 1.0, *(line or (0.0, 0.0)), sp.speed_up or 0.0,
+                        sp.speed_down or 0.0)
+        else:
+            rates = sp.body_rates
+            x[I_KIND] = KIND_ATTITUDE
+            x[16:26] = (*sp.q, sp.thrust, sp.yaw_rate, 0.0 if rates is None else 1.0, *(rates or (0.0, 0.0, 0.0)))
+        cascade_update(x, self.cfg, self.gains, self.pids, self.allocation, self.st, self._out)
+        n = self.n
+        out = self._out.tolist()
+        o = 2 * n
+        if trajectory:
+            st.position_sp, st.velocity_sp = list(sp.position), out[o + O_V_SP:o + O_V_SP + 3]
+            st.acceleration_sp = out[o + O_A_SP:o + O_A_SP + 3]
         else:
             st.position_sp = st.velocity_sp = st.acceleration_sp = [NAN] * 3
-            q_sp = sp.q
-            collective = sp.thrust
-            rates_sp = list(sp.body_rates) if sp.body_rates is not None else self.attitude.update(est.q, q_sp,
-                                                                                                   sp.yaw_rate)
-        torque = self.rate.update(rates_sp, est.rates, dt, self.mixer.saturated)
-        fractions = self.mixer.mix(torque, collective)
-        motors = self.mixer.commands(fractions, self.params["MOT_IDLE"])
-        st.q_sp, st.rates_sp, st.torque, st.collective = list(q_sp), rates_sp, torque, collective
-        st.hover_thrust = self.position.hover
-        st.rotor_thrust, st.motors = fractions, motors
-        return motors
+        st.q_sp, st.collective = out[o + O_Q_SP:o + O_Q_SP + 4], out[o + O_COLLECTIVE]
+        st.rates_sp = out[o + O_RATES_SP:o + O_RATES_SP + 3]
+        st.torque = out[o + O_TORQUE:o + O_TORQUE + 3]
+        st.hover_thrust = float(self.st[S_HOVER])
+        st.rotor_thrust, st.motors = out[n:o], out[:n]
+        return st.motors
 
     def pid_terms(self) -> dict[str, tuple[float, float, float]]:
-        out = {}
-        for name, pid in zip(("rate_roll", "rate_pitch", "rate_yaw"), self.rate.pids):
-            out[name] = (pid.p_term, pid.i_term, pid.d_term)
-        for name, pid in zip(("vel_n", "vel_e", "vel_d"), (*self.position.xy, self.position.z)):
-            out[name] = (pid.p_term, pid.i_term, pid.d_term)
-        return out
+        """The last (P, I, D) terms of every PID, by name (for the log)."""
+        rows = self.pids[:, P_TERM:D_TERM + 1].tolist()
+        return {name: tuple(row) for name, row in zip(PID_NAMES, rows)}

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from autopilot.params import Params
@@ -33,7 +34,8 @@ def effectiveness(rotors: list[tuple[float, float, float]]) -> np.ndarray:
 
 
 def normalized_allocation(rotors: list[tuple[float, float, float]]) -> np.ndarray:
-    """The pseudo-inverse of the effectiveness (n × 4: roll, pitch, yaw, thrust), normalized as PX4 normalizes it."""
+    """The pseudo-inverse of the effectiveness (n × 4: roll, pitch, yaw, thrust), normalized as PX4 normalizes it
+    (set-up, in Python: `mix` uses its transpose every frame)."""
     mix = np.linalg.pinv(effectiveness(rotors))
     n = len(rotors)
     roll_pitch = math.sqrt(max(float(mix[:, 0] @ mix[:, 0]), float(mix[:, 1] @ mix[:, 1])) / (n / 2.0))
@@ -48,54 +50,54 @@ def normalized_allocation(rotors: list[tuple[float, float, float]]) -> np.ndarra
     return mix
 
 
-class Mixer:
-    def __init__(self, rotors: list[tuple[float, float, float]], thrust_model_factor: float):
-        self.n = len(rotors)
-        self.configure(rotors)
-        self.thrust_model_factor = thrust_model_factor
-        self.saturated = False
+@numba.njit(cache=True)
+def mix(allocation, roll, pitch, yaw, collective, fractions):
+    """Thrust fractions (0..1 of full thrust) per rotor into `fractions` for normalized torques (FRD) and a
+    collective 0..1, with `allocation` the 4 × n normalized pseudo-inverse (rows roll, pitch, yaw, thrust);
+    returns True if the demand was not delivered (the rate integrators then hold)."""
+    n = allocation.shape[1]
+    saturated = False
+    high, low = -math.inf, math.inf
+    for i in range(n):  # roll and pitch
+        fractions[i] = roll * allocation[0, i] + pitch * allocation[1, i]
+        high, low = max(high, fractions[i]), min(low, fractions[i])
+    spread = high - low
+    if spread > 1.0:  # roll/pitch alone exceed the actuators: scale them, keep the direction
+        for i in range(n):
+            fractions[i] /= spread
+        saturated = True
+    high, low = -math.inf, math.inf
+    for i in range(n):  # plus the collective
+        fractions[i] += collective * allocation[3, i]
+        high, low = max(high, fractions[i]), min(low, fractions[i])
+    shift = 0.0  # move the collective to make room
+    if high > 1.0:
+        shift = 1.0 - high
+    elif low < 0.0:
+        shift = -low
+    if shift != 0.0:
+        saturated = True
+    scale = 1.0  # then yaw, with what headroom is left
+    for i in range(n):
+        fractions[i] += shift
+        v, y = fractions[i], yaw * allocation[2, i]
+        if y > 0.0 and v + y > 1.0:
+            scale = min(scale, max(0.0, (1.0 - v) / y))
+        elif y < 0.0 and v + y < 0.0:
+            scale = min(scale, max(0.0, -v / y))
+    if scale < 1.0:
+        saturated = True
+    for i in range(n):
+        fractions[i] = min(1.0, max(0.0, fractions[i] + scale * yaw * allocation[2, i]))
+    return saturated
 
-    def configure(self, rotors: list[tuple[float, float, float]]) -> None:
-        """Take a new geometry (same rotor count)."""
-        mix = normalized_allocation(rotors)
-        self._roll, self._pitch, self._yaw, self._thrust = (mix[:, j].tolist() for j in range(4))
 
-    def mix(self, torque: tuple[float, float, float], collective: float) -> list[float]:
-        """Thrust fraction (0..1 of full thrust) per rotor for normalized torques (FRD) and a collective 0..1."""
-        rp = [torque[0] * a + torque[1] * b for a, b in zip(self._roll, self._pitch)]
-        base = [collective * c for c in self._thrust]
-        spread = max(rp) - min(rp)
-        self.saturated = False
-        if spread > 1.0:  # roll/pitch alone exceed the actuators: scale them, keep the direction
-            rp = [v / spread for v in rp]
-            self.saturated = True
-        u = [b + r for b, r in zip(base, rp)]
-        high, low = max(u), min(u)
-        if high > 1.0:
-            u = [v - (high - 1.0) for v in u]
-            self.saturated = True
-        elif low < 0.0:
-            u = [v - low for v in u]
-            self.saturated = True
-        yaw = [torque[2] * c for c in self._yaw]
-        scale = 1.0
-        for v, y in zip(u, yaw):
-            if y > 0 and v + y > 1.0:
-                scale = min(scale, max(0.0, (1.0 - v) / y))
-            elif y < 0 and v + y < 0.0:
-                scale = min(scale, max(0.0, -v / y))
-        if scale < 1.0:
-            self.saturated = True
-        return [min(1.0, max(0.0, v + scale * y)) for v, y in zip(u, yaw)]
-
-    def commands(self, fractions: list[float], idle: float) -> list[float]:
-        """Motor commands 0..1 for thrust fractions, through the thrust curve, never below idle."""
-        f = self.thrust_model_factor
-        out = []
-        for t in fractions:
-            if f <= 1e-6:
-                u = t
-            else:
-                u = (-(1 - f) + math.sqrt((1 - f) ** 2 + 4 * f * t)) / (2 * f)
-            out.append(min(1.0, max(idle, u)))
-        return out
+@numba.njit(cache=True)
+def motor_command(thrust_fraction, thrust_model_factor, idle):
+    """The command u (0..1, never below idle) whose thrust (1−f)·u + f·u² is the fraction (PX4's THR_MDL_FAC)."""
+    f = thrust_model_factor
+    if f <= 1e-6:
+        u = thrust_fraction
+    else:
+        u = (-(1.0 - f) + math.sqrt((1.0 - f) ** 2 + 4.0 * f * thrust_fraction)) / (2.0 * f)
+    return min(1.0, max(idle, u))

@@ -1,4 +1,8 @@
-"""A PID controller with output limits, anti-windup, derivative on measurement with a low-pass filter, and reset.
+"""A PID with output limits, anti-windup, derivative on measurement through a low-pass filter, and reset.
+
+One implementation, numba-compiled: `pid_update` and `pid_reset` work on row k of a gains array and a state array
+(the cascade keeps all its PIDs in one of each); under NUMBA_DISABLE_JIT=1 the same source runs as plain Python.
+`Pid` is the same for a Python caller that wants one PID object (the seed-000 controller).
 
 Time is passed in (dt in seconds of simulation time), never read from a clock.
 """
@@ -7,72 +11,89 @@ from __future__ import annotations
 
 import math
 
+import numba
+import numpy as np
+
+# a row of the gains array
+KP, KI, KD, OUT_LO, OUT_HI, I_LIMIT, D_CUTOFF_HZ, I_WITHIN, N_GAINS = range(9)
+# a row of the state array: the integral (output units), the filtered derivative of the measurement, the last
+# measurement (and whether there is one), the last P, I and D terms (for the logs)
+INTEGRAL, DERIVATIVE, LAST, HAS_LAST, P_TERM, I_TERM, D_TERM, N_STATE = range(8)
+
+
+def gains_row(kp: float, ki: float = 0.0, kd: float = 0.0, output_limits=(-math.inf, math.inf),
+              integral_limit: float = math.inf, d_cutoff_hz: float = 0.0, integrate_within: float = math.inf):
+    """The gains of one PID as a row (d_cutoff_hz 0: no filter)."""
+    return [kp, ki, kd, output_limits[0], output_limits[1], integral_limit, d_cutoff_hz, integrate_within]
+
+
+@numba.njit(cache=True)
+def pid_update(gains, state, k, setpoint, measurement, dt, feedforward, hold_integral, measurement_rate):
+    """u = ff + kp·e + ki·∫e − kd·ḿ (filtered), clamped to [lo, hi]; e = setpoint − measurement.
+
+    The derivative acts on the measurement (setpoint steps do not kick), differentiated unless `measurement_rate` is
+    given (not NaN, e.g. a gyro), through a first-order low-pass (exact discretisation 1 − e^(−2π·f·dt)). The
+    integral is clamped to ±I_LIMIT (output units) and stops while the output is saturated in the direction the error
+    pushes, while |e| ≥ I_WITHIN, and while `hold_integral` (the actuators could not deliver: don't wind up).
+    """
+    g, s = gains[k], state[k]
+    error = setpoint - measurement
+    if not math.isnan(measurement_rate):
+        rate = measurement_rate
+    elif s[HAS_LAST] == 0.0 or dt <= 0.0:
+        rate = 0.0
+    else:
+        rate = (measurement - s[LAST]) / dt
+    s[LAST], s[HAS_LAST] = measurement, 1.0
+    if g[D_CUTOFF_HZ] > 0.0 and dt > 0.0:
+        s[DERIVATIVE] += (1.0 - math.exp(-2.0 * math.pi * g[D_CUTOFF_HZ] * dt)) * (rate - s[DERIVATIVE])
+    else:
+        s[DERIVATIVE] = rate
+    p_term = g[KP] * error
+    d_term = -g[KD] * s[DERIVATIVE]
+    integral = s[INTEGRAL]
+    unsaturated = feedforward + p_term + integral + d_term
+    lo, hi = g[OUT_LO], g[OUT_HI]
+    pushing = (unsaturated >= hi and error > 0.0) or (unsaturated <= lo and error < 0.0)
+    if dt > 0.0 and g[KI] != 0.0 and not hold_integral and not pushing and abs(error) < g[I_WITHIN]:
+        integral = min(g[I_LIMIT], max(-g[I_LIMIT], integral + g[KI] * error * dt))
+        s[INTEGRAL] = integral
+    s[P_TERM], s[I_TERM], s[D_TERM] = p_term, integral, d_term
+    return min(hi, max(lo, feedforward + p_term + integral + d_term))
+
+
+@numba.njit(cache=True)
+def pid_reset(gains, state, k, integral):
+    """Forget the history (on mode changes); preload the integral (clamped); the last terms stay for the logs."""
+    limit = gains[k, I_LIMIT]
+    state[k, INTEGRAL] = min(limit, max(-limit, integral))
+    state[k, DERIVATIVE] = 0.0
+    state[k, HAS_LAST] = 0.0
+
 
 class Pid:
-    """u = kp·e + ki·∫e − kd·d(measurement)/dt (filtered), clamped to [lo, hi]; e = setpoint − measurement.
+    """One PID for Python callers: its gains and state as one-row arrays, updated by pid_update."""
 
-    Anti-windup: the integral is clamped to ±integral_limit (in output units) and stops growing while the output is
-    saturated in the direction the error pushes. The derivative acts on the measurement, so setpoint steps do not
-    kick, through a first-order low-pass at d_cutoff_hz (exact discretisation).
-    """
-
-    __slots__ = ("kp", "ki", "kd", "integrate_within", "lo", "hi", "integral_limit", "d_cutoff_hz", "integral",
-                 "derivative", "_last_measurement", "p_term", "i_term", "d_term", "_alpha_for", "_alpha")
-
-    def __init__(self, kp: float, ki: float = 0.0, kd: float = 0.0, *, output_limits: tuple[float, float] =
-                 (-math.inf, math.inf), integral_limit: float = math.inf, d_cutoff_hz: float | None = None,
-                 integrate_within: float = math.inf):
-        self.kp, self.ki, self.kd = kp, ki, kd
-        self.integrate_within = integrate_within  # integrate only while |error| is below this (transients don't wind up)
-        self.lo, self.hi = output_limits
-        self.integral_limit = integral_limit
-        self.d_cutoff_hz = d_cutoff_hz
-        self.integral = 0.0  # in output units
-        self.derivative = 0.0  # filtered d(measurement)/dt
-        self._last_measurement: float | None = None
-        self.p_term = self.i_term = self.d_term = 0.0  # last terms, for logs
-        self._alpha_for = (None, None)  # (cut-off, dt) the cached filter coefficient was computed for
-        self._alpha = 0.0
-
-    def reset(self, integral: float = 0.0) -> None:
-        """Forget history (on mode changes); optionally preload the integral (in output units)."""
-        self.integral = max(-self.integral_limit, min(self.integral_limit, integral))
-        self.derivative = 0.0
-        self._last_measurement = None
-
-    def _filter_alpha(self, dt: float) -> float:
-        """The derivative low-pass coefficient 1 − exp(−2π·f·dt), computed once per (f, dt)."""
-        key = (self.d_cutoff_hz, dt)
-        if key != self._alpha_for:
-            self._alpha_for = key
-            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.d_cutoff_hz * dt)
-        return self._alpha
+    def __init__(self, kp: float, ki: float = 0.0, kd: float = 0.0, *,
+                 output_limits: tuple[float, float] = (-math.inf, math.inf), integral_limit: float = math.inf,
+                 d_cutoff_hz: float | None = None, integrate_within: float = math.inf):
+        self.gains = np.array([gains_row(kp, ki, kd, output_limits, integral_limit, d_cutoff_hz or 0.0,
+                                         integrate_within)])
+        self.state = np.zeros((1, N_STATE))
 
     def update(self, setpoint: float, measurement: float, dt: float, feedforward: float = 0.0,
                measurement_rate: float | None = None, hold_integral: bool = False) -> float:
-        """One step; `measurement_rate`, if known (e.g. a gyro), replaces the differentiated measurement;
-        `hold_integral` keeps the integral where it is (the actuators could not deliver: don't wind up)."""
-        error = setpoint - measurement
-        last = self._last_measurement
-        if measurement_rate is not None:
-            rate = measurement_rate
-        elif last is None or dt <= 0:
-            rate = 0.0
-        else:
-            rate = (measurement - last) / dt
-        self._last_measurement = measurement
-        if self.d_cutoff_hz and dt > 0:
-            self.derivative += self._filter_alpha(dt) * (rate - self.derivative)
-        else:
-            self.derivative = rate
-        p_term = self.p_term = self.kp * error
-        d_term = self.d_term = -self.kd * self.derivative
-        integral = self.integral
-        unsaturated = feedforward + p_term + integral + d_term
-        hi, lo = self.hi, self.lo
-        pushing = (unsaturated >= hi and error > 0) or (unsaturated <= lo and error < 0)
-        if dt > 0 and self.ki and not hold_integral and not pushing and abs(error) < self.integrate_within:
-            limit = self.integral_limit
-            integral = self.integral = max(-limit, min(limit, integral + self.ki * error * dt))
-        self.i_term = integral
-        return max(lo, min(hi, feedforward + p_term + integral + d_term))
+        return float(pid_update(self.gains, self.state, 0, setpoint, measurement, dt, feedforward, hold_integral,
+                                math.nan if measurement_rate is None else measurement_rate))
+
+    def reset(self, integral: float = 0.0) -> None:
+        pid_reset(self.gains, self.state, 0, integral)
+
+    @property
+    def integral(self) -> float:
+        return float(self.state[0, INTEGRAL])
+
+    @property
+    def terms(self) -> tuple[float, float, float]:
+        """The last (P, I, D) terms."""
+        return tuple(self.state[0, P_TERM:D_TERM + 1].tolist())

@@ -6,13 +6,18 @@ accelerometer corrected by the barometer (vertical) and GPS (horizontal).
   horizon; the magnetometer corrects heading only, against the declination at home (IGRF, quadsitl.magfield).
 - Position/velocity: per axis, the third-order complementary filter of ArduPilot's AP_InertialNav (gains 3/τ, 3/τ²,
   1/τ³), with delayed GPS compared against the position history at the time of the fix.
-Plain Python floats: the whole update is a few dozen microseconds at 250 Hz.
+The 250 Hz prediction (`predict`) is one implementation in small numba-compiled functions on one state array; under
+NUMBA_DISABLE_JIT=1 the same source runs as plain Python. The barometer, GPS and alignment, at lower rates, are
+plain Python methods reading and writing that array.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+
+import numba
+import numpy as np
 
 from autopilot.estimator.base import Estimator
 from quadsitl.geodesy import GeoPoint, LocalFrame
@@ -27,33 +32,117 @@ GPS_TIMEOUT_US = 1_000_000
 SENSOR_TIMEOUT_US = 500_000
 
 
-class AxisFilter:
-    """Third-order complementary filter of one NED axis (AP_InertialNav)."""
+# the state array: attitude, gyro bias, ∫R·f dt (NED), then one row per NED axis of the position filter
+S_Q, S_BIAS, S_FORCE, S_AXES = 0, 4, 7, 10
+# a position-filter row (AP_InertialNav's third-order complementary filter): position = base + correction
+BASE, CORRECTION, VELOCITY, ACCEL_CORRECTION, ERROR, K1, K2, K3, AXIS_SIZE = range(9)
+N_STATE = S_AXES + 3 * AXIS_SIZE
+# the prediction's inputs: dt, the IMU sample, the corrections available (GPS tilt, magnetometer) and the gains
+(I_DT, I_ACC, I_GYRO, I_HAS_TILT, I_TILT, I_HAS_MAG, I_MAG, I_KP_ACC, I_KI_ACC, I_KP_MAG, I_DECLINATION,
+ N_INPUTS) = (0, 1, 4, 7, 8, 11, 12, 15, 16, 17, 18, 19)
+# and outputs: bias-corrected rates, kinematic acceleration, position, velocity (NED)
+O_RATES, O_ACC, O_POS, O_VEL, N_OUT = 0, 3, 6, 9, 12
 
-    __slots__ = ("base", "correction", "velocity", "accel_correction", "error", "k1", "k2", "k3")
 
-    def __init__(self, tau: float):
-        self.base = self.correction = self.velocity = self.accel_correction = self.error = 0.0
-        self.set_time_constant(tau)
+@numba.njit(cache=True)
+def wrap_pi(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
-    def set_time_constant(self, tau: float) -> None:
-        self.k1, self.k2, self.k3 = 3.0 / tau, 3.0 / tau**2, 1.0 / tau**3
 
-    @property
-    def position(self) -> float:
-        return self.base + self.correction
+@numba.njit(cache=True)
+def dcm(w, x, y, z):
+    """R(q), body → NED, row by row."""
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
-    def step(self, accel: float, dt: float) -> None:
-        e = self.error
-        self.accel_correction += e * self.k3 * dt
-        self.velocity += e * self.k2 * dt
-        self.correction += e * self.k1 * dt
-        dv = (accel + self.accel_correction) * dt
-        self.base += (self.velocity + 0.5 * dv) * dt
-        self.velocity += dv
 
-    def reset(self, position: float, velocity: float = 0.0) -> None:
-        self.base, self.correction, self.velocity, self.accel_correction, self.error = position, 0.0, velocity, 0.0, 0.0
+@numba.njit(cache=True)
+def tilt_error_body(st, inp):
+    """The attitude error to correct, body axes: with GPS, the error its velocity changes showed (NED, see
+    ComplementaryEstimator._gps_tilt_error) rotated into the body; without, the accelerometer against −g, weighted
+    down when it reads anything but 1 g."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
+    if inp[I_HAS_TILT] != 0.0:
+        ex, ey, ez = inp[I_TILT], inp[I_TILT + 1], inp[I_TILT + 2]
+        return r00 * ex + r10 * ey + r20 * ez, r01 * ex + r11 * ey + r21 * ez, r02 * ex + r12 * ey + r22 * ez
+    ax, ay, az = inp[I_ACC], inp[I_ACC + 1], inp[I_ACC + 2]
+    norm_a = math.sqrt(ax * ax + ay * ay + az * az)
+    if norm_a <= 1e-3:
+        return 0.0, 0.0, 0.0
+    weight = max(0.0, 1.0 - abs(norm_a - G) / (0.1 * G))
+    ex, ey, ez = -r20, -r21, -r22  # Rᵀ·(0, 0, −1)
+    mx, my, mz = ax / norm_a, ay / norm_a, az / norm_a
+    return weight * (my * ez - mz * ey), weight * (mz * ex - mx * ez), weight * (mx * ey - my * ex)
+
+
+@numba.njit(cache=True)
+def heading_correction_body(st, inp):
+    """The magnetometer's heading error as a rotation rate about world z, in body axes (−kp·error·Rᵀ·ẑ)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
+    mx, my, mz = inp[I_MAG], inp[I_MAG + 1], inp[I_MAG + 2]
+    error = wrap_pi(math.atan2(r10 * mx + r11 * my + r12 * mz, r00 * mx + r01 * my + r02 * mz) - inp[I_DECLINATION])
+    wz = -inp[I_KP_MAG] * error
+    return r20 * wz, r21 * wz, r22 * wz
+
+
+@numba.njit(cache=True)
+def integrate_attitude(st, wx, wy, wz, dt):
+    """q ← normalize(q + ½·q⊗(0, ω)·dt)."""
+    w, x, y, z = st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3]
+    h = 0.5 * dt
+    qw, qx = w - h * (x * wx + y * wy + z * wz), x + h * (w * wx + y * wz - z * wy)
+    qy, qz = y + h * (w * wy - x * wz + z * wx), z + h * (w * wz + x * wy - y * wx)
+    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3] = qw * n, qx * n, qy * n, qz * n
+
+
+@numba.njit(cache=True)
+def axis_filter_step(st, k, accel, dt):
+    """One step of NED axis k's filter: the error feeds position, velocity and acceleration (gains 3/τ, 3/τ², 1/τ³),
+    then the corrected acceleration is integrated."""
+    a = S_AXES + k * AXIS_SIZE
+    e = st[a + ERROR]
+    st[a + ACCEL_CORRECTION] += e * st[a + K3] * dt
+    st[a + VELOCITY] += e * st[a + K2] * dt
+    st[a + CORRECTION] += e * st[a + K1] * dt
+    dv = (accel + st[a + ACCEL_CORRECTION]) * dt
+    st[a + BASE] += (st[a + VELOCITY] + 0.5 * dv) * dt
+    st[a + VELOCITY] += dv
+
+
+@numba.njit(cache=True)
+def predict(st, inp, out):
+    """One IMU sample (250 Hz): the attitude from the gyro, corrected toward GPS or the accelerometer (learning the
+    gyro bias) and the magnetometer (Mahony), then position and velocity predicted with the NED acceleration."""
+    dt = inp[I_DT]
+    cx, cy, cz = tilt_error_body(st, inp)
+    ki = inp[I_KI_ACC]
+    if ki > 0.0:
+        st[S_BIAS] -= ki * cx * dt
+        st[S_BIAS + 1] -= ki * cy * dt
+        st[S_BIAS + 2] -= ki * cz * dt
+    kp = inp[I_KP_ACC]
+    c0, c1, c2 = kp * cx, kp * cy, kp * cz
+    if inp[I_HAS_MAG] != 0.0:
+        h0, h1, h2 = heading_correction_body(st, inp)
+        c0, c1, c2 = c0 + h0, c1 + h1, c2 + h2
+    wx, wy, wz = inp[I_GYRO] - st[S_BIAS], inp[I_GYRO + 1] - st[S_BIAS + 1], inp[I_GYRO + 2] - st[S_BIAS + 2]
+    out[O_RATES], out[O_RATES + 1], out[O_RATES + 2] = wx, wy, wz
+    integrate_attitude(st, wx + c0, wy + c1, wz + c2, dt)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
+    ax, ay, az = inp[I_ACC], inp[I_ACC + 1], inp[I_ACC + 2]
+    f0, f1, f2 = r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az, r20 * ax + r21 * ay + r22 * az
+    st[S_FORCE] += f0 * dt
+    st[S_FORCE + 1] += f1 * dt
+    st[S_FORCE + 2] += f2 * dt
+    for k in range(3):
+        accel = f0 if k == 0 else f1 if k == 1 else f2 + G  # kinematic: specific force + gravity
+        axis_filter_step(st, k, accel, dt)
+        a = S_AXES + k * AXIS_SIZE
+        out[O_ACC + k] = accel + st[a + ACCEL_CORRECTION]
+        out[O_POS + k] = st[a + BASE] + st[a + CORRECTION]
+        out[O_VEL + k] = st[a + VELOCITY]
 
 
 class ComplementaryEstimator(Estimator):
@@ -62,12 +151,13 @@ class ComplementaryEstimator(Estimator):
     def __init__(self, params) -> None:
         super().__init__()
         self.params = params
+        self.state = np.zeros(N_STATE)
+        self.state[S_Q] = 1.0
+        self._inp, self._out = np.zeros(N_INPUTS), np.zeros(N_OUT)
         self.kp_acc, self.ki_acc, self.kp_mag = params["EST_ATT_KP"], params["EST_ATT_KI"], params["EST_MAG_KP"]
-        self.axes = [AxisFilter(params["EST_XY_TAU"]), AxisFilter(params["EST_XY_TAU"]),
-                     AxisFilter(params["EST_Z_TAU"])]
+        for k, tau in enumerate((params["EST_XY_TAU"], params["EST_XY_TAU"], params["EST_Z_TAU"])):
+            self._set_time_constant(k, tau)
         params.on_change(self._param_changed)
-        self.bias = [0.0, 0.0, 0.0]
-        self.q = [1.0, 0.0, 0.0, 0.0]
         self.aligned_at: int | None = None
         self.last_us: int | None = None
         self.declination = 0.0
@@ -75,11 +165,43 @@ class ComplementaryEstimator(Estimator):
         self.mag_us = self.baro_us = self.gps_us = -10**12
         self.baro_samples: list[float] = []
         self.baro_ref: float | None = None
-        self.force_integral = (0.0, 0.0, 0.0)  # ∫R·f dt, NED, for the GPS tilt reference
         self.tilt_error: tuple[float, float, float] | None = None  # NED rotation error from the last GPS fix
         self._last_gps_vel: tuple[int, tuple[float, float, float], tuple] | None = None
-        self.history: deque[tuple[int, float, float, float]] = deque(maxlen=128)
+        self.history: deque[tuple[int, float, float, float, tuple]] = deque(maxlen=128)
         self.origin_us: int | None = None
+        predict(self.state.copy(), self._inp, self._out.copy())  # compile (or load numba's cache) now
+
+    # --- the position filter's rows -----------------------------------------------------------------------------
+    def _axis(self, k: int) -> int:
+        return S_AXES + k * AXIS_SIZE
+
+    def _set_time_constant(self, k: int, tau: float) -> None:
+        a = self._axis(k)
+        self.state[a + K1:a + K3 + 1] = (3.0 / tau, 3.0 / tau**2, 1.0 / tau**3)
+
+    def _axis_position(self, k: int) -> float:
+        a = self._axis(k)
+        return float(self.state[a + BASE] + self.state[a + CORRECTION])
+
+    def _axis_reset(self, k: int, position: float, velocity: float = 0.0) -> None:
+        a = self._axis(k)
+        self.state[a + BASE:a + ERROR + 1] = (position, 0.0, velocity, 0.0, 0.0)
+
+    def _set_axis_error(self, k: int, error: float) -> None:
+        self.state[self._axis(k) + ERROR] = error
+
+    @property
+    def q(self) -> list[float]:
+        return self.state[S_Q:S_Q + 4].tolist()
+
+    @q.setter
+    def q(self, value) -> None:
+        self.state[S_Q:S_Q + 4] = value
+
+    @property
+    def force_integral(self) -> tuple[float, float, float]:
+        """∫R·f dt, NED, for the GPS tilt reference."""
+        return tuple(self.state[S_FORCE:S_FORCE + 3].tolist())
 
     def _param_changed(self, name: str, value: float) -> None:
         if name == "EST_ATT_KP":
@@ -89,10 +211,10 @@ class ComplementaryEstimator(Estimator):
         elif name == "EST_MAG_KP":
             self.kp_mag = value
         elif name == "EST_XY_TAU":
-            self.axes[0].set_time_constant(value)
-            self.axes[1].set_time_constant(value)
+            self._set_time_constant(0, value)
+            self._set_time_constant(1, value)
         elif name == "EST_Z_TAU":
-            self.axes[2].set_time_constant(value)
+            self._set_time_constant(2, value)
 
     # --- attitude -----------------------------------------------------------------------------------------------
     def _align(self, ax: float, ay: float, az: float) -> None:
@@ -108,13 +230,7 @@ class ComplementaryEstimator(Estimator):
             yaw = math.atan2(-hy, hx) + self.declination
         from quadsitl.rotations import quat_from_euler
 
-        self.q = [float(v) for v in quat_from_euler(roll, pitch, yaw)]
-
-    def _dcm(self):
-        w, x, y, z = self.q
-        return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-                (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-                (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        self.q = quat_from_euler(roll, pitch, yaw)
 
     def on_sensor(self, msg) -> None:
         t = msg.time_usec
@@ -146,74 +262,25 @@ class ComplementaryEstimator(Estimator):
                            and t - self.origin_us > ORIGIN_SETTLE_US and self.baro_ref is not None)
 
     def _propagate(self, t: int, dt: float, ax: float, ay: float, az: float, gx: float, gy: float, gz: float) -> None:
-        """One IMU sample: the attitude (gyro, corrected toward the accelerometer or GPS and the magnetometer), then
-        position and velocity predicted with the acceleration (fast.py compiles this part)."""
-        est = self.estimate
-        r = self._dcm()
-        cx = cy = cz = 0.0
-        if self.tilt_error is not None:
-            # with GPS: the error found by comparing velocity changes (see _gps_tilt_error), in body axes
-            ex, ey, ez = self.tilt_error
-            cx = r[0][0] * ex + r[1][0] * ey + r[2][0] * ez
-            cy = r[0][1] * ex + r[1][1] * ey + r[2][1] * ez
-            cz = r[0][2] * ex + r[1][2] * ey + r[2][2] * ez
-        else:
-            # without GPS: the accelerometer should read −g, weighted down when it reads anything else
-            norm_a = math.sqrt(ax * ax + ay * ay + az * az)
-            if norm_a > 1e-3:
-                weight = max(0.0, 1.0 - abs(norm_a - G) / (0.1 * G))
-                ex, ey, ez = -r[2][0], -r[2][1], -r[2][2]  # Rᵀ·(0, 0, −1)
-                mx_, my_, mz_ = ax / norm_a, ay / norm_a, az / norm_a
-                cx = weight * (my_ * ez - mz_ * ey)
-                cy = weight * (mz_ * ex - mx_ * ez)
-                cz = weight * (mx_ * ey - my_ * ex)
-        if cx or cy or cz:
-            if self.ki_acc > 0:
-                self.bias[0] -= self.ki_acc * cx * dt
-                self.bias[1] -= self.ki_acc * cy * dt
-                self.bias[2] -= self.ki_acc * cz * dt
-        corr = [self.kp_acc * cx, self.kp_acc * cy, self.kp_acc * cz]
-        if self.mag is not None and t - self.mag_us < SENSOR_TIMEOUT_US:
-            mx, my, mz = self.mag
-            hx = r[0][0] * mx + r[0][1] * my + r[0][2] * mz
-            hy = r[1][0] * mx + r[1][1] * my + r[1][2] * mz
-            heading_error = _wrap(math.atan2(hy, hx) - self.declination)
-            wz = -self.kp_mag * heading_error  # rotate the estimate about world z
-            corr[0] += r[2][0] * wz
-            corr[1] += r[2][1] * wz
-            corr[2] += r[2][2] * wz
-        wx, wy, wz = gx - self.bias[0], gy - self.bias[1], gz - self.bias[2]
-        est.rates = [wx, wy, wz]
-        wx, wy, wz = wx + corr[0], wy + corr[1], wz + corr[2]
-        qw, qx, qy, qz = self.q
-        h = 0.5 * dt
-        qw, qx, qy, qz = (qw - h * (qx * wx + qy * wy + qz * wz), qx + h * (qw * wx + qy * wz - qz * wy),
-                          qy + h * (qw * wy - qx * wz + qz * wx), qz + h * (qw * wz + qx * wy - qy * wx))
-        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        self.q = [qw * n, qx * n, qy * n, qz * n]
-        est.q = self.q
+        """One IMU sample through `predict`, and the estimate it gives."""
+        est, tilt, mag = self.estimate, self.tilt_error, self.mag
+        has_mag = mag is not None and t - self.mag_us < SENSOR_TIMEOUT_US
+        self._inp[:] = (dt, ax, ay, az, gx, gy, gz, tilt is not None, *(tilt or (0.0, 0.0, 0.0)), has_mag,
+                        *(mag if has_mag else (0.0, 0.0, 0.0)), self.kp_acc, self.ki_acc, self.kp_mag,
+                        self.declination)
+        predict(self.state, self._inp, self._out)
+        o = self._out.tolist()
+        s = self.state[S_Q:S_AXES].tolist()
+        est.rates = o[O_RATES:O_RATES + 3]
+        est.q = s[S_Q:S_Q + 4]
         est.specific_force = [ax, ay, az]
         est.imu_ok = True
         est.attitude_ok = t - self.aligned_at > ALIGN_TIME_US
-
-        # position/velocity prediction with the NED acceleration
-        r0, r1, r2 = self._dcm()
-        an = r0[0] * ax + r0[1] * ay + r0[2] * az
-        ae = r1[0] * ax + r1[1] * ay + r1[2] * az
-        ad = r2[0] * ax + r2[1] * ay + r2[2] * az
-        f = self.force_integral
-        self.force_integral = (f[0] + an * dt, f[1] + ae * dt, f[2] + ad * dt)
-        ad += G
-        north, east, down = self.axes
-        north.step(an, dt)
-        east.step(ae, dt)
-        down.step(ad, dt)
-        est.acceleration = [an + north.accel_correction, ae + east.accel_correction, ad + down.accel_correction]
-        pn, pe, pd = north.base + north.correction, east.base + east.correction, down.base + down.correction
-        est.position = [pn, pe, pd]
-        est.velocity = [north.velocity, east.velocity, down.velocity]
+        est.acceleration = o[O_ACC:O_ACC + 3]
+        est.position = position = o[O_POS:O_POS + 3]
+        est.velocity = o[O_VEL:O_VEL + 3]
         est.time_us = t
-        self.history.append((t, pn, pe, pd, self.force_integral))
+        self.history.append((t, *position, tuple(s[S_FORCE:S_FORCE + 3])))
 
     # --- barometer ----------------------------------------------------------------------------------------------
     def _on_baro(self, t: int, pressure_Pa: float, temperature: float) -> None:
@@ -225,10 +292,9 @@ class ComplementaryEstimator(Estimator):
             self.baro_samples.append(alt)
             if len(self.baro_samples) >= BARO_ZERO_SAMPLES:
                 self.baro_ref = sum(self.baro_samples) / len(self.baro_samples)
-                self.axes[2].reset(0.0)
+                self._axis_reset(2, 0.0)
             return
-        z = self.axes[2]
-        z.error = -(alt - self.baro_ref) - z.position
+        self._set_axis_error(2, -(alt - self.baro_ref) - self._axis_position(2))
 
     # --- GPS ----------------------------------------------------------------------------------------------------
     def on_gps(self, msg, now_us: int) -> None:
@@ -251,17 +317,17 @@ class ComplementaryEstimator(Estimator):
             if self.baro_ref is None:
                 return
             # the local frame's origin: the first good fix, at the altitude the barometer was zeroed at
-            est.origin = GeoPoint(lat, lon, alt + self.axes[2].position)
+            est.origin = GeoPoint(lat, lon, alt + self._axis_position(2))
             est.frame = LocalFrame(est.origin)
             self.declination = declination_rad(lat, lon)
             self.origin_us = now_us
             self._align_heading_after_declination()
-            for i, axis in enumerate(self.axes[:2]):
-                axis.reset(0.0, vel[i])
+            for k in range(2):
+                self._axis_reset(k, 0.0, vel[k])
             return
         north, east, _ = est.frame.to_ned(lat, lon, alt)
-        self.axes[0].error = north - past[1]
-        self.axes[1].error = east - past[2]
+        self._set_axis_error(0, north - past[1])
+        self._set_axis_error(1, east - past[2])
 
     def _gps_tilt_error(self, measured_us: int, vel, force_integral) -> None:
         """Attitude error from GPS: over one fix interval, the velocity change GPS saw must equal ∫R·f dt + g·Δt.
@@ -290,10 +356,9 @@ class ComplementaryEstimator(Estimator):
     def _align_heading_after_declination(self) -> None:
         """Before the declination was known, north meant magnetic north: turn the estimate to true north."""
         from quadsitl.rotations import quat_from_euler, quat_multiply
-        import numpy as np
 
         turn = quat_from_euler(0.0, 0.0, self.declination)
-        self.q = [float(v) for v in quat_multiply(turn, np.array(self.q))]
+        self.q = quat_multiply(turn, self.state[S_Q:S_Q + 4])
 
     def _state_at(self, t_us: int) -> tuple:
         """(t, north, east, down, ∫R·f dt) of the frame at or just before t_us."""
@@ -307,6 +372,3 @@ class ComplementaryEstimator(Estimator):
             return (t_us, p[0], p[1], p[2], self.force_integral)
         return best
 
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
