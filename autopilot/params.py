@@ -62,7 +62,8 @@ DEFINITIONS: list[ParamDef] = [
     *_group("Rate control",
             # PX4's scale: the output is a normalized torque (−1..1) that the mixer turns into rotor thrusts
             # (mixer.py); the defaults are what `tools/vehicle_params.py` derives for the default airframe
-            ("MC_ROLLRATE_P", 0.0753372, 0.0, 5.0, "1/(rad/s)", "roll rate P: normalized torque per rad/s of rate error"),
+            ("MC_ROLLRATE_P", 0.0753372, 0.0, 5.0, "1/(rad/s)",
+             "roll rate P: normalized torque per rad/s of rate error (PX4's default 0.15)"),
             ("MC_ROLLRATE_I", 0.0334832, 0.0, 5.0, "1/rad", "roll rate I: normalized torque per rad of error integral"),
             ("MC_ROLLRATE_D", 0.00167416, 0.0, 1.0, "1/(rad/s²)", "roll rate D (on the measured rate's derivative)"),
             ("MC_ROLLRATE_K", 1.0, 0.01, 5.0, "", "roll rate controller gain: multiplies P, I and D"),
@@ -222,7 +223,8 @@ def markdown() -> str:
              "angular acceleration and divided by the vehicle's authority, so every airframe flies); `quadsitl up`, the",
              "Python API, mission runs and campaigns write one per instance into the run's folder and start the",
              "autopilot with `--params FILE`. Without one, the defaults below describe the default airframe.",
-             "Order at start: defaults ← `--params` file ← values saved over MAVLink (`--param-file`) ← `--param`.", ""]
+             "Order at start: defaults ← `--params` file ← values saved over MAVLink (`--param-file`) ←",
+             "`--param`.", ""]
     group = None
     for d in DEFINITIONS:
         if d.group != group:

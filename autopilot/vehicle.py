@@ -50,8 +50,8 @@ class Vehicle:
         return len(self.rotors)
 
 
-def read_params_file(path: Path) -> tuple[str, list[tuple[str, float]]]:
-    """(vehicle name, [(NAME, value), ...]) from a .params file; UserError naming the file and line."""
+def read_params_file(path: Path) -> tuple[str, str, list[tuple[str, float]]]:
+    """(vehicle name, text, [(NAME, value), ...]) of a .params file; UserError naming the file and line."""
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -72,18 +72,18 @@ def read_params_file(path: Path) -> tuple[str, list[tuple[str, float]]]:
         except ValueError:
             raise UserError(f"--params {path}:{number}: {fields[2]}: value {fields[3]!r} is not a number") from None
         values.append((fields[2], value))
-    return name, values
+    return name, text, values
 
 
 def load_params_file(params: Params, path: Path) -> tuple[str, str]:
     """Set every value of the file in `params`; returns (vehicle name, file text). UserError on any bad line."""
-    name, values = read_params_file(path)
+    name, text, values = read_params_file(path)
     for param, value in values:
         try:
             params.set(param, value)
         except ParamError as exc:
             raise UserError(f"--params {path}: {exc}") from None
-    return name, path.read_text(encoding="utf-8")
+    return name, text
 
 
 def vehicle_from_params(params: Params, name: str = "default", path: str = "", text: str = "") -> Vehicle:
