@@ -126,7 +126,7 @@ def test_an_autopilot_with_a_parameter_file_alone_flies_an_airframe_it_never_rea
     assert airframe.body.mass_kg == 2.1 and airframe.body.inertia_kg_m2[0][0] == 0.045
     assert all(math.hypot(*r.position_m[:2]) == pytest.approx(0.3) for r in airframe.rotors)
     with Simulation(airframe=str(frame), lockstep=True, seed=6, script="arm; takeoff 6; hold 8; land") as sim:
-        command = sim._procs.autopilot.args
+        command = sim._run.processes.autopilot.args
         assert str(frame) not in command and "--airframe" not in command  # the autopilot gets the parameters only
         params_path = command[command.index("--params") + 1]
         assert "CA_ROTOR0_PX\t0.212132\t9" in open(params_path).read()  # 0.3 m at 45°

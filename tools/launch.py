@@ -92,6 +92,7 @@ class VehicleSpec:
     autopilot_args: list[str] = field(default_factory=list)
     quiet: bool = False
     stats_file: str | None = None
+    signing_key: str | None = None  # --signing-key of the autopilot: PASSPHRASE, 64 hex digits or @FILE
     run_dir: str | None = None  # where the autopilot's .params file goes (default: the log folder, else logs/)
 
     @property
@@ -145,6 +146,8 @@ class VehicleSpec:
             cmd.append("--no-log-hil")  # the plant logs the link between them: once per vehicle, where it has time
         if self.quiet:
             cmd.append("--quiet")
+        if self.signing_key:
+            cmd += ["--signing-key", self.signing_key]
         return cmd + self.autopilot_args
 
     def _log_args(self) -> list[str]:
@@ -183,15 +186,19 @@ class VehicleProcesses:
                 return name, code
         return None
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 15.0) -> None:
+        """SIGTERM to each (a process that is stopping already ignores it), then wait: a process finishes its log
+        before it exits. One that has not within `timeout` is killed, and said to be."""
         for _, proc in self.processes:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout
-        for _, proc in self.processes:
+        for name, proc in self.processes:
             try:
                 proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                print(f"quadsitl: vehicle instance {self.spec.instance}: the {name} did not stop within {timeout:g} s;"
+                      " killing it", file=sys.stderr, flush=True)
                 proc.kill()
                 proc.wait()
 

@@ -49,7 +49,7 @@ def heartbeat(ap):
         base |= S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | S.MAV_MODE_FLAG_STABILIZE_ENABLED
     else:
         base |= S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    status = S.MAV_STATE_CRITICAL if c.failsafe else (S.MAV_STATE_ACTIVE if c.armed else S.MAV_STATE_STANDBY)
+    status = S.MAV_STATE_CRITICAL if c.failsafe or ap.link_lost else (S.MAV_STATE_ACTIVE if c.armed else S.MAV_STATE_STANDBY)
     return S.MAVLink_heartbeat_message(S.MAV_TYPE_QUADROTOR, S.MAV_AUTOPILOT_PX4, base, c.mode.custom_mode, status, 3)
 
 
@@ -119,7 +119,11 @@ def local_position_ned(ap):
 
 
 def global_position_int(ap):
+    """None (not sent) until the global position is valid, as PX4 publishes it only then: a 0°, 0° position before
+    the first GPS fix would put the vehicle off Africa on every map."""
     est, c = ap.estimator.estimate, ap.commander
+    if est.frame is None or not est.position_ok:
+        return None
     lat, lon, alt = est.geodetic()
     relative = c.height_above_home()
     heading = int(round(math.degrees(yaw_of(est.q)) % 360 * 100))
