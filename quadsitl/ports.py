@@ -11,6 +11,16 @@ GCS_PORT = 14550  # QGroundControl, MAVProxy
 API_PORT = 14540  # MAVSDK, offboard APIs
 
 
+def local_port_or_any(port: int, host: str = HOST) -> int:
+    """The conventional local port if it is free, else 0 (any): the peer replies to whichever we send from."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return 0
+    return port
+
+
 @dataclass(frozen=True)
 class InstancePorts:
     """The ports and MAVLink system id of vehicle instance i (0-based)."""

@@ -8,7 +8,6 @@ from autopilot.control.cascade import FlightController, TrajectorySetpoint
 from autopilot.estimator import TruthEstimator
 from autopilot.modes import LandedState, Mode
 from autopilot.params import Params
-from sitl.airframe import load_airframe
 
 FRAME_US = 4000
 
@@ -20,7 +19,7 @@ def commander():
     est = estimator.estimate
     est.imu_ok = est.attitude_ok = est.baro_ok = est.gps_ok = est.position_ok = True
     est.gps_fix, est.position = 3, [0.0, 0.0, -0.1]  # on the ground, 0.1 m above the origin
-    return Commander(params, FlightController(params, load_airframe("default")), estimator)
+    return Commander(params, FlightController(params, 4), estimator)
 
 
 def test_disarmed_the_motors_are_off(commander):

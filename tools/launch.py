@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from quadsitl.errors import UserError
-from quadsitl.ports import HOST, InstancePorts
+from quadsitl.ports import HOST, InstancePorts, local_port_or_any  # noqa: F401 (re-exported)
 
 PR_SET_PDEATHSIG = 1
 
@@ -93,6 +93,7 @@ class VehicleSpec:
     quiet: bool = False
     stats_file: str | None = None
     signing_key: str | None = None  # --signing-key of the autopilot: PASSPHRASE, 64 hex digits or @FILE
+    run_dir: str | None = None  # where the autopilot's .params file goes (default: the log folder, else logs/)
 
     @property
     def ports(self) -> InstancePorts:
@@ -126,7 +127,9 @@ class VehicleSpec:
         return cmd + self.plant_args
 
     def autopilot_command(self) -> list[str]:
-        cmd = [sys.executable, "-m", "autopilot", "--airframe", self.airframe, "--instance",
+        from tools.vehicle_params import autopilot_params_argv
+
+        cmd = [sys.executable, "-m", "autopilot", *autopilot_params_argv(self), "--instance",
                str(self.instance), "--plant", f"{HOST}:{self.sim_port}", "--estimator", self.estimator]
         if self.gcs_port is not None:
             cmd += ["--gcs-port", str(self.gcs_port)]
@@ -166,8 +169,9 @@ class VehicleProcesses:
     def start(self) -> "VehicleProcesses":
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         kwargs = dict(stdout=self.stdout, stderr=self.stderr, env=env, preexec_fn=_die_with_parent)
-        self.plant = subprocess.Popen(self.spec.plant_command(), **kwargs)
-        self.autopilot = subprocess.Popen(self.spec.autopilot_command(), **kwargs)
+        plant, autopilot = self.spec.plant_command(), self.spec.autopilot_command()  # a bad airframe: before either
+        self.plant = subprocess.Popen(plant, **kwargs)
+        self.autopilot = subprocess.Popen(autopilot, **kwargs)
         return self
 
     @property
