@@ -164,7 +164,7 @@ def altitude(ap):
 
 def battery_status(ap):
     b = ap.commander.battery
-    cells = ap.airframe.battery.cells if ap.airframe.battery else 3
+    cells = max(1, int(ap.params["BAT1_N_CELLS"]))
     cell_mv = int(b.voltage_V / cells * 1000) if b.known else 65535
     voltages = [cell_mv] * min(cells, 10) + [65535] * (10 - min(cells, 10))
     return S.MAVLink_battery_status_message(0, S.MAV_BATTERY_FUNCTION_ALL, S.MAV_BATTERY_TYPE_LIPO, 32767, voltages,

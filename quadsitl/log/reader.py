@@ -325,7 +325,8 @@ class FlightLogs:
         return {}
 
     def rotor_geometry(self) -> tuple[list, float]:
-        meta = self.metadata()
+        """Rotor positions and top speed, from the plant's log when given (the autopilot knows no top speed)."""
+        meta = self.metadata("plant") or self.metadata()
         try:
             positions = json.loads(meta.get("rotor_positions_m", "[]"))
         except ValueError:
