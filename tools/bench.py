@@ -17,6 +17,7 @@ TARGETS = {
     "plant": "sitl.bench",
     "stack": "tools.bench_stack",
     "campaign": "tools.bench_campaign",
+    "soak": "tools.bench_soak",
 }
 
 
