@@ -21,6 +21,7 @@ from quadsitl.mission_items import MissionItem
 M = mavlink
 STICK_LOSS_S = 1.0
 CHECK_PERIOD_US = 10_000  # 100 Hz of sim time, as PX4's commander checks (COMMANDER_MONITORING_INTERVAL)
+FENCE_CLEAR_US = 1_000_000  # a geofence breach ends after this long back inside (sim time)
 
 
 class Action(enum.IntEnum):
@@ -86,6 +87,8 @@ class Failsafes:
         self._fence_local = None  # the fence in local NED, built once the origin is known
         self.fence_breached = False
         self._check_due_us = 0
+        self.t_us = 0  # the sim time of the current check
+        self._clear_since: dict[Failsafe, int] = {}  # an active failsafe's condition clear since (sim µs)
 
     @property
     def c(self):
@@ -104,6 +107,7 @@ class Failsafes:
         if t_us < self._check_due_us:
             return
         self._check_due_us = t_us + CHECK_PERIOD_US
+        self.t_us = t_us
         c, p = self.c, self.ap.params
         if not c.armed or c.landed == LandedState.ON_GROUND:
             if not c.armed:
@@ -125,7 +129,8 @@ class Failsafes:
                             Action(int(p["COM_LOW_BAT_ACT"])), lambda: f" ({battery.remaining:.0%})")
         breach = self._fence_breach()
         self.fence_breached = breach is not None
-        self._check(Failsafe.GEOFENCE, breach is not None, Action(int(p["GF_ACTION"])), lambda: f": {breach}")
+        self._check(Failsafe.GEOFENCE, breach is not None, Action(int(p["GF_ACTION"])), lambda: f": {breach}",
+                    settle_us=FENCE_CLEAR_US)
         lost = c.mode.needs_position and not c.est.position_ok and c.mode != Mode.LAND
         self._check(Failsafe.POSITION, lost, Action.LAND, lambda: "")
         if c.mode == Mode.OFFBOARD:
@@ -137,16 +142,23 @@ class Failsafes:
             stale = now - c.sticks.time_wall > STICK_LOSS_S
             self._check(Failsafe.STICKS, stale, Action.HOLD if c.est.position_ok else Action.LAND, lambda: "")
 
-    def _check(self, kind: Failsafe, bad: bool, action: Action, detail: Callable[[], str]) -> None:
+    def _check(self, kind: Failsafe, bad: bool, action: Action, detail: Callable[[], str], settle_us: int = 0) -> None:
         """Start or end one failsafe; `detail` (what follows the start text) is only formatted when one starts (this
-        runs every frame, and nearly always nothing changes)."""
+        runs every frame, and nearly always nothing changes). An active one ends once it has been clear for
+        `settle_us` of sim time: a vehicle on its way back along a fence's edge is not breached again at each wobble."""
         if not bad:
+            if kind in self.active and settle_us:
+                since = self._clear_since.setdefault(kind, self.t_us)
+                if self.t_us - since < settle_us:
+                    return
+            self._clear_since.pop(kind, None)
             if kind in self.active and kind.ended is not None:
                 self.active.discard(kind)
                 self.c.say(kind.ended)
                 if self.c.failsafe == kind.value:  # another one may still be active
                     self.c.failsafe = next((k.value for k in Failsafe if k in self.active), None)
             return
+        self._clear_since.pop(kind, None)
         if kind in self.active:
             return
         self.active.add(kind)
