@@ -81,7 +81,11 @@ def test_paced_lockstep_keeps_to_the_wall_clock_and_reports_its_factor(tmp_path)
 def test_seed_airframes_fly_through_hil(airframe):
     with Simulation(airframe=airframe, lockstep=True, seed=2, script="arm; takeoff 4; hold 5; land") as sim:
         sim.wait_statustext("script: hold 5 done", timeout=60)
-        assert abs(sim.height() - 4.0) < 0.5
+        # the hold as flown, by the sim clock (not the truth this process happens to have read by now: on a busy
+        # machine that is already the descent)
+        done = next(e.t for e in sim.events if e.kind == "statustext" and e.value == "script: hold 5 done")
+        heights = [sim.start_position.d - s.d for s in sim.truth if done - 4.0 <= s.t <= done]
+        assert len(heights) > 100 and max(abs(h - 4.0) for h in heights) < 0.5, (min(heights), max(heights))
         sim.wait_landed(timeout=60)
 
 
