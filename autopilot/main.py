@@ -29,16 +29,15 @@ CPU_SAMPLE_FRAMES = 64  # frames between reads of the process CPU time for --sta
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    options.add_vehicle_arguments(p)
+    options.add_instance_argument(p)
+    p.add_argument("--params", metavar="FILE",
+                   help="the vehicle's parameters (QGroundControl .params format: rotor geometry, hover thrust, "
+                        "thrust curve, gains), as `quadsitl up` derives them from the plant's airframe; default: "
+                        "the defaults, which describe the default airframe")
     p.add_argument("--plant", metavar="HOST:PORT", default=None,
                    help="the simulator to connect to (default 127.0.0.1:4560 + instance)")
     p.add_argument("--estimator", choices=("sensors", "truth"), default="sensors",
                    help="estimate from the sensors (default) or use the simulator's ground truth")
-    p.add_argument("--control", choices=("fast", "reference"), default="fast",
-                   help="the control cascade compiled (default) or its readable reference: the same commands")
-    p.add_argument("--filter", choices=("fast", "reference"), default="fast",
-                   help="the sensor estimator's 250 Hz part compiled (default) or its readable reference: the same "
-                        "estimate")
     p.add_argument("--script", metavar="STEPS", help="fly these steps on the sim clock, e.g. 'arm; takeoff 10; land'")
     p.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                    help="set a parameter at start (repeatable)")
@@ -88,25 +87,24 @@ def parse_param_overrides(items: list[str]) -> dict[str, float]:
 
 
 class Autopilot:
-    def __init__(self, airframe, params, make_estimator, plant_address, sysid: int, script=None,
-                 quiet: bool = False, param_file=None, control: str = "fast"):
+    def __init__(self, vehicle, params, make_estimator, plant_address, sysid: int, script=None,
+                 quiet: bool = False, param_file=None):
         from pymavlink.dialects.v20 import common as mavlink
 
         from quadsitl.mavlink import UdpLink
 
         self.mavlink = mavlink
-        self.airframe, self.params, self.make_estimator = airframe, params, make_estimator
+        self.vehicle, self.params, self.make_estimator = vehicle, params, make_estimator
+        self.airframe = vehicle  # the name the log recorder and the ground link's telemetry read it by
         self.sysid = sysid
-        self.control = control
         self.quiet = quiet
         self.param_file = param_file
         self.hil = UdpLink("hil", sysid, 1, remote=plant_address, learn_peer=False)
         self.script = script
-        self.n = airframe.rotor_count
+        self.n = vehicle.rotor_count
         self._unused_controls = (0.0,) * (16 - self.n)
         self.gcs = None  # the ground interface attaches itself here
         self.frame_hooks = []  # called after each frame (logging, ...)
-        self.idle_hooks = []  # logging's deferred work, done after each frame (interim)
         self.refused_frames = 0  # sensor frames refused: time back or leaping, non-finite values, not from the plant
         self.skipped_frames = 0  # sensor frames not flown because a newer one was waiting
         self._said: set[str] = set()
@@ -122,16 +120,12 @@ class Autopilot:
     def _boot(self) -> None:
         """The flight software's state, fresh (at start and on PREFLIGHT_REBOOT_SHUTDOWN)."""
         from autopilot.commander import Commander
+        from autopilot.control.cascade import FlightController
         from autopilot.failsafe import Failsafes
-
-        if self.control == "fast":
-            from autopilot.control.fast import FastFlightController as FlightController
-        else:
-            from autopilot.control.cascade import FlightController
 
         self.params.forget_listeners()
         self.estimator = self.make_estimator(self.params)
-        self.controller = FlightController(self.params, self.airframe)
+        self.controller = FlightController(self.params, self.n)
         self.commander = Commander(self.params, self.controller, self.estimator, on_event=self._print_event)
         self.failsafes = Failsafes(self)
         self.last_us: int | None = None
@@ -272,9 +266,6 @@ class Autopilot:
             self.gcs.send_due()
         for hook in self.frame_hooks:
             hook(self, t)
-        for hook in self.idle_hooks:
-            while hook():
-                pass
         if self._restart:
             self._restart = False
             self.commander.say("Rebooting the autopilot")
@@ -362,23 +353,23 @@ def build_autopilot(args: argparse.Namespace, links: list | None = None, before_
     from autopilot.script import ScriptRunner, parse
     from quadsitl.errors import UserError
     from quadsitl.mavlink import parse_endpoint
-    from sitl.airframe import load_airframe
+    from autopilot.vehicle import load_params_file, vehicle_from_params
 
     from autopilot import param_store
     from pathlib import Path
 
-    airframe = load_airframe(args.airframe)
     ports = InstancePorts(args.instance)
-    try:
-        params = Params(dict(airframe.control.get("params", {})))
-    except ParamError as exc:
-        raise UserError(f"{airframe.path}: control.params: {exc}") from None
+    params = Params()
+    name, path, text = "default", "", ""
+    if args.params:
+        name, text = load_params_file(params, Path(args.params))
+        path = args.params
     param_file = Path(args.param_file) if args.param_file else param_store.default_path(args.instance)
     if not args.no_param_file:
         param_store.load_into(params, param_file)
     try:
-        for name, value in parse_param_overrides(args.param).items():
-            params.set(name, value)
+        for param, value in parse_param_overrides(args.param).items():
+            params.set(param, value)
         params.set("MAV_SYS_ID", ports.sysid)
         if args.estimator == "truth":
             params.set("EST_TRUTH", 1)
@@ -388,16 +379,13 @@ def build_autopilot(args: argparse.Namespace, links: list | None = None, before_
     def make_estimator(p):
         if p["EST_TRUTH"]:
             return TruthEstimator()
-        if args.filter == "fast":
-            from autopilot.estimator.fast import FastComplementaryEstimator
-
-            return FastComplementaryEstimator(p)
         return ComplementaryEstimator(p)
 
     script = ScriptRunner(parse(args.script)) if args.script else None
     plant = parse_endpoint(args.plant) if args.plant else (HOST, ports.simulator)
-    autopilot = Autopilot(airframe, params, make_estimator, plant, ports.sysid, script, quiet=args.quiet,
-                          param_file=None if args.no_param_file else param_file, control=args.control)
+    vehicle = vehicle_from_params(params, name, path, text)
+    autopilot = Autopilot(vehicle, params, make_estimator, plant, ports.sysid, script, quiet=args.quiet,
+                          param_file=None if args.no_param_file else param_file)
     autopilot.exit_when_done = args.exit_when_done
     if before_ground is not None:
         before_ground()
@@ -452,7 +440,7 @@ def _window(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     from autopilot.herald import Herald
-    from quadsitl.log.recorders import attach_autopilot_log
+    from autopilot.recorder import attach_autopilot_log
     from quadsitl.process import preparing, settle_heap, stop_on_signals
 
     def say(text: str) -> None:
@@ -461,7 +449,8 @@ def run(args: argparse.Namespace) -> int:
 
     stop_on_signals()
     links = [] if args.no_gcs else ground_links(args)
-    herald = Herald(links, InstancePorts(args.instance).sysid, args.flavour).start()  # the vehicle shows while it prepares
+    # the vehicle shows while it prepares
+    herald = Herald(links, InstancePorts(args.instance).sysid, args.flavour).start()
     try:
         with preparing(say, "preparing the flight software: compiling the estimator and control kernels"):
             autopilot = build_autopilot(args, links, before_ground=lambda: herald.stop(links))
@@ -472,7 +461,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         herald.stop()
     close_log = attach_autopilot_log(autopilot, args)
-    say(f"airframe {autopilot.airframe.name}, estimator {autopilot.estimator.name}, simulator at "
+    say(f"vehicle {autopilot.vehicle.name}, estimator {autopilot.estimator.name}, simulator at "
         f"udp {autopilot.hil.remote[0]}:{autopilot.hil.remote[1]}")
     settle_heap()
     try:

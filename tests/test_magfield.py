@@ -88,7 +88,7 @@ def test_the_plants_magnetometer_sees_the_field_of_the_simulation_date():
     home = GeoPoint(61.2181, -149.9003, 40.0)
     for day in (dt.date(2012, 6, 1), dt.date(2027, 3, 1)):
         suite = SensorSuite({}, home, np.random.default_rng(0), noise=False, date=day)
-        assert suite.mag.field_ned == pytest.approx(tuple(magfield.field_ned_gauss(61.2181, -149.9003, 40.0, day)))
+        assert suite.field_ned == pytest.approx(tuple(magfield.field_ned_gauss(61.2181, -149.9003, 40.0, day)))
 
 
 @pytest.mark.parametrize("text, expected", [("2031-01-01", "outside the World Magnetic Model's span"),

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from quadsitl.errors import UserError
-from quadsitl.ports import HOST, InstancePorts
+from quadsitl.ports import HOST, InstancePorts, local_port_or_any  # noqa: F401 (re-exported)
 
 PR_SET_PDEATHSIG = 1
 
@@ -102,6 +102,7 @@ class VehicleSpec:
     quiet: bool = False
     stats_file: str | None = None
     signing_key: str | None = None  # --signing-key of the autopilot: PASSPHRASE, 64 hex digits or @FILE
+    run_dir: str | None = None  # where the autopilot's .params file goes (default: the log folder, else logs/)
     flavour: str = "px4"  # what the vehicle is on the wire: px4 or ardupilot (autopilot/gcs/ardupilot.py)
     tcp_port: int | None = None  # ardupilot: the MAVLink TCP server (default 5760 + 10 × instance)
 
@@ -146,7 +147,9 @@ class VehicleSpec:
         return cmd + self.plant_args
 
     def autopilot_command(self) -> list[str]:
-        cmd = [sys.executable, "-m", "autopilot", "--airframe", self.airframe, "--instance",
+        from tools.vehicle_params import autopilot_params_argv
+
+        cmd = [sys.executable, "-m", "autopilot", *autopilot_params_argv(self), "--instance",
                str(self.instance), "--plant", f"{HOST}:{self.sim_port}", "--estimator", self.estimator]
         if self.gcs_port is not None:
             cmd += ["--gcs-port", str(self.gcs_port)]
@@ -190,8 +193,9 @@ class VehicleProcesses:
     def start(self) -> "VehicleProcesses":
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         kwargs = dict(stdout=self.stdout, stderr=self.stderr, env=env, preexec_fn=_die_with_parent)
-        self.plant = subprocess.Popen(self.spec.plant_command(), **kwargs)
-        self.autopilot = subprocess.Popen(self.spec.autopilot_command(), **kwargs)
+        plant, autopilot = self.spec.plant_command(), self.spec.autopilot_command()  # a bad airframe: before either
+        self.plant = subprocess.Popen(plant, **kwargs)
+        self.autopilot = subprocess.Popen(autopilot, **kwargs)
         return self
 
     @property
@@ -221,6 +225,15 @@ class VehicleProcesses:
                       " killing it", file=sys.stderr, flush=True)
                 proc.kill()
                 proc.wait()
+
+
+def child_pids(pid: int) -> list[int]:
+    """The processes pid has started and not yet reaped (a plant's or an autopilot's logger); [] if it is gone."""
+    try:
+        return [int(c) for task in os.listdir(f"/proc/{pid}/task")
+                for c in open(f"/proc/{pid}/task/{task}/children").read().split()]
+    except OSError:  # gone, or not Linux
+        return []
 
 
 def describe_exit(code: int) -> str:

@@ -99,11 +99,13 @@ def vehicle_home(scenario, mission, flavour: str = "px4"):
 
 
 def effective_params(scenario) -> dict[str, float]:
-    """Parameter values the autopilot flies with: defaults ← the airframe's control.params ← the scenario's."""
+    """Parameter values the autopilot flies with: defaults ← those derived from the airframe (with its
+    control.params) ← the scenario's."""
     from autopilot.params import Params
     from sitl.airframe import load_airframe
+    from tools.vehicle_params import derive
 
-    params = Params(dict(load_airframe(scenario.airframe).control.get("params", {})))
+    params = Params(derive(load_airframe(scenario.airframe)))
     for name, value in scenario.params:
         params.set(name, value)
     return params.values
@@ -448,7 +450,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
     from quadsitl.log import live
-    from quadsitl.log.recorders import RERUN_ENV
+    from quadsitl.log.live import RERUN_ENV
 
     view = live.RunView(args, label="quadsitl mission") if live.wants_view(args) else None
     if view:  # both processes of the flight stream to the viewer (or their parts of --rerun-save) through the env
