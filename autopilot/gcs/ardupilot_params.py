@@ -54,7 +54,8 @@ MAPPED: dict[str, tuple[str, object]] = {
     "BATT_FS_LOW_ACT": ("COM_LOW_BAT_ACT", BATT_FS_ACTION),
     "FS_GCS_ENABLE": ("NAV_DLL_ACT", FS_GCS_ENABLE),
     "FS_GCS_TIMEOUT": ("COM_DL_LOSS_T", "s"),
-    # the gains by name (the registry's act on angular acceleration: same role, other units than ArduCopter's)
+    # the gains by name, values as the registry has them (PX4's rate and angle gains: the same role as ArduCopter's,
+    # in units near theirs, tuned for this vehicle)
     "ATC_RAT_RLL_P": ("MC_ROLLRATE_P", SAME), "ATC_RAT_RLL_I": ("MC_ROLLRATE_I", SAME),
     "ATC_RAT_RLL_D": ("MC_ROLLRATE_D", SAME), "ATC_RAT_PIT_P": ("MC_PITCHRATE_P", SAME),
     "ATC_RAT_PIT_I": ("MC_PITCHRATE_I", SAME), "ATC_RAT_PIT_D": ("MC_PITCHRATE_D", SAME),
