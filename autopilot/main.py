@@ -20,6 +20,7 @@ import time
 
 from autopilot.commander import Output
 from quadsitl import options
+from quadsitl.mavlink import Spin
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
@@ -311,12 +312,13 @@ class Autopilot:
         for sock in (self.gcs.sockets() if self.gcs is not None else ()):
             poller.register(sock, select.POLLIN)
         hello_at = 0.0
+        spin = Spin()  # the next frame follows our answer within microseconds in lockstep
         while True:
             now = time.monotonic()
             if self.last_us is None and now >= hello_at:
                 self._hello()
                 hello_at = now + 0.25
-            ready = poller.poll(KEEP_ALIVE_S * 1e3)
+            ready = poller.poll(0) if spin.wait(poller.poll, KEEP_ALIVE_S) else poller.poll(KEEP_ALIVE_S * 1e3)
             if any(fd == hil_fd for fd, _ in ready):
                 self.take_frames()
             now = time.monotonic()

@@ -111,6 +111,45 @@ def bind_udp(address: Address | socket.socket, what: str) -> socket.socket:
     return sock
 
 
+class Spin:
+    """A brief poll for the peer's datagram before blocking, only while it pays.
+
+    On a quiet machine a lockstep peer answers within ~100 µs, and a process that polls for it sees it ~20 µs sooner
+    than one woken from the kernel: a few per cent of a lockstep run. On a busy one the peer may be waiting for the
+    very core the poll holds, and polling made a round trip a hundred times longer. So a spin lasts at most SPIN_S,
+    and when more than a quarter of the last WINDOW spins ran out without the datagram (a peer paced by the wall
+    clock, or a busy machine), spinning stops for the next REST waits before it is tried again.
+    """
+
+    SPIN_S, WINDOW, REST = 0.0005, 64, 4096
+
+    def __init__(self):
+        self.hits = self.misses = self.resting = 0
+
+    def wait(self, poll, timeout: float) -> bool:
+        """poll(0) until it returns something or the spin ends; True if it did."""
+        if self.resting:
+            self.resting -= 1
+            return False
+        end = time.perf_counter() + min(self.SPIN_S, timeout)
+        while not poll(0):
+            if time.perf_counter() >= end:
+                self._count(hit=False)
+                return False
+        self._count(hit=True)
+        return True
+
+    def _count(self, hit: bool) -> None:
+        if hit:
+            self.hits += 1
+        else:
+            self.misses += 1
+        if self.hits + self.misses >= self.WINDOW:
+            if self.misses * 4 > self.WINDOW:
+                self.resting = self.REST
+            self.hits = self.misses = 0
+
+
 class UdpLink:
     """One MAVLink endpoint over UDP."""
 
@@ -188,10 +227,12 @@ class UdpLink:
         except (BlockingIOError, ConnectionRefusedError, OSError):
             pass  # a UDP peer that is not there yet; MAVLink is lossy by design
 
-    def wait(self, timeout: float) -> bool:
-        """Block until a datagram is readable or timeout seconds pass; True if one is. A waiting process sleeps in
-        the kernel: on a busy machine the CPU it does not take is the one its peer needs (polling for the peer's
-        answer instead halved a quiet machine's round trip and made a loaded one's a hundred times longer)."""
+    def wait(self, timeout: float, spin: "Spin | None" = None) -> bool:
+        """Wait until a datagram is readable or timeout seconds pass; True if one is. A `spin` polls briefly first
+        while that pays (see Spin); otherwise the process blocks in the kernel, where the CPU it does not take is the
+        one its peer needs on a busy machine."""
+        if spin is not None and spin.wait(self._poll.poll, timeout):
+            return True
         readable, _, _ = select.select((self.sock,), (), (), max(timeout, 0.0))  # µs resolution (poll's is ms)
         return bool(readable)
 

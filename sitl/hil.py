@@ -12,7 +12,8 @@ that frame, then `physics_rate / hil_rate` physics steps. Time is kept as PX4's 
   newest command is used, for an autopilot that does not answer every frame. There, a peer silent for
   `link_timeout_s` of sim time is lost: the last command is held for `hold_s`, then the motors spin down.
 
-Waiting blocks in the kernel (a busy machine needs the CPU for the autopilot). A frame whose answer does not come
+Waiting blocks in the kernel after at most a brief poll, and no poll at all while polling does not pay (quadsitl.mavlink
+Spin): a busy machine needs the CPU for the autopilot. A frame whose answer does not come
 within RESEND_S of wall time is sent again, with backoff: the autopilot answers a repeated frame with its last answer
 and changes nothing, so a lost datagram costs milliseconds, and no wall-clock timer changes the flight. Before the
 first answer frame 0 is resent unchanged, so when the autopilot joins changes nothing either.
@@ -35,7 +36,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsitl.geodesy import GeoPoint
-from quadsitl.mavlink import Address, UdpLink
+from quadsitl.mavlink import Address, Spin, UdpLink
 from quadsitl.rotations import quat_to_dcm
 from sitl.sensors import SensorSuite
 from sitl.vehicle import Plant
@@ -154,6 +155,7 @@ class HilServer:
         self.truth_period_us = int(round(1e6 / config.truth_rate_hz)) if config.truth_rate_hz > 0 else 0
         self.stats = HilStats()
         self._resend = ResendTimer()
+        self._spin = Spin()
         self.command = np.zeros(plant.model.airframe.rotor_count)
         self.armed = False
         self.answered_us = -1  # time_usec of the newest actuator message from the peer
@@ -353,7 +355,7 @@ class HilServer:
                         f"the autopilot has not answered the frame at t={self.time_us / 1e6:.3f} s"
                     self.say(f"{whom} for {SILENCE_SAY_S:g} s of wall time; still waiting (lockstep: simulation "
                              "time stands still until it does)")
-                self.link.wait(resend_at - now)
+                self.link.wait(resend_at - now, self._spin)
             if silent_said:
                 self.say(f"the autopilot answered after {time.monotonic() - waited_since:.1f} s; going on")
             if not resent:  # a clean sample of how long answers take

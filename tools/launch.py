@@ -193,8 +193,15 @@ class VehicleProcesses:
     def start(self) -> "VehicleProcesses":
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         kwargs = dict(stdout=self.stdout, stderr=self.stderr, env=env, preexec_fn=_die_with_parent)
-        plant, autopilot = self.spec.plant_command(), self.spec.autopilot_command()  # a bad airframe: before either
-        self.plant = subprocess.Popen(plant, **kwargs)
+        from sitl.airframe import load_airframe
+
+        load_airframe(self.spec.airframe)  # a bad airframe: one line, before either starts
+        self.plant = subprocess.Popen(self.spec.plant_command(), **kwargs)
+        try:  # the autopilot's parameters are derived while the plant starts (numba's import alone is ~0.4 s)
+            autopilot = self.spec.autopilot_command()
+        except BaseException:
+            self.stop()
+            raise
         self.autopilot = subprocess.Popen(autopilot, **kwargs)
         return self
 
