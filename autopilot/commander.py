@@ -181,6 +181,17 @@ class Commander:
         return problems
 
     # --- commands -----------------------------------------------------------------------------------------------
+    def return_point(self, here) -> tuple[float, float, float]:
+        """Where RTL goes: the nearest of home and the rally points (PX4's RTL_TYPE 0, ArduCopter's rally RTL), at
+        home's ground height (a rally point's altitude is where it loiters, not where it lands)."""
+        home = self.home or here
+        frame = self.est.frame
+        if not self.rally_points or frame is None:
+            return home
+        points = [home] + [(*frame.to_ned(r.lat_deg, r.lon_deg, frame.home.alt_m)[:2], home[2])
+                           for r in self.rally_points]
+        return min(points, key=lambda q: math.hypot(q[0] - here[0], q[1] - here[1]))
+
     def arm(self, force: bool = False) -> Result:
         if self.armed:
             return OK
@@ -308,7 +319,7 @@ class Commander:
         if self.mode == Mode.LAND:
             return tasks.Land((here[0], here[1]), home_down, p, yaw)
         if self.mode == Mode.RTL:
-            return tasks.ReturnToLaunch(est, self.home or here, p)
+            return tasks.ReturnToLaunch(est, self.return_point(here), p)
         if self.mode == Mode.MISSION and self.mission is not None:
             return self.mission.task(self)
         if self.mode == Mode.OFFBOARD:

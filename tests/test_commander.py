@@ -46,3 +46,21 @@ def test_idle_on_the_ground_disarms_after_com_disarm_prflt(commander):
     assert commander.update(limit_us) is MOTORS_IDLE
     assert commander.update(limit_us + FRAME_US) == Demand(Output.OFF)
     assert not commander.armed
+
+
+def test_rtl_goes_to_the_nearest_of_home_and_the_rally_points(commander):
+    from quadsitl.geodesy import DEFAULT_HOME, LocalFrame
+    from quadsitl.mission_items import MissionItem, RALLY
+
+    frame = LocalFrame(DEFAULT_HOME)
+    commander.est.frame = frame
+    commander.update(0)
+    assert commander.return_point((50.0, 0.0, -10.0)) == commander.home  # no rally points: home
+    lat, lon, _ = frame.to_geodetic((60.0, 5.0, 0.0))
+    near = MissionItem(16, x=round(lat * 1e7), y=round(lon * 1e7), z=20.0, mission_type=RALLY)
+    lat, lon, _ = frame.to_geodetic((-300.0, 0.0, 0.0))
+    far = MissionItem(16, x=round(lat * 1e7), y=round(lon * 1e7), z=20.0, mission_type=RALLY)
+    commander.rally_points = [far, near]
+    n, e, d = commander.return_point((50.0, 0.0, -10.0))
+    assert (n, e) == pytest.approx((60.0, 5.0), abs=0.05) and d == commander.home[2]  # at home's ground height
+    assert commander.return_point((-5.0, 0.0, -10.0)) == commander.home  # home is nearer
