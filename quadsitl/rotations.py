@@ -11,17 +11,21 @@ import math
 
 import numpy as np
 
+from quadsitl.compiled import stage
+
+
+@stage
+def rotation_matrix(w: float, x: float, y: float, z: float):
+    """R(q), body (FRD) → NED, for the unit quaternion q = (w, x, y, z), as a tuple of rows (a stage: the plant's
+    and the estimator's kernels compile it in; the one place the formula is written)."""
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
 
 def quat_to_dcm(q: np.ndarray) -> np.ndarray:
     """Rotation matrix body→world of the unit quaternion q = (w, x, y, z)."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(rotation_matrix(*(float(v) for v in q)))
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -36,10 +40,6 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             aw * bz + ax * by - ay * bx + az * bw,
         ]
     )
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -80,6 +80,7 @@ def quat_from_rotation_vector(rv: np.ndarray) -> np.ndarray:
     return np.array([math.cos(angle / 2), rv[0] * s, rv[1] * s, rv[2] * s])
 
 
+@stage
 def wrap_pi(angle: float) -> float:
     """Angle wrapped to [-π, π)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi

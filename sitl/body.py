@@ -17,14 +17,6 @@ from quadsitl.compiled import stage
 
 
 @stage
-def rotation_matrix(w: float, x: float, y: float, z: float):
-    """R(q), body (FRD) → NED, for the unit quaternion q = (w, x, y, z) (quadsitl.rotations' convention)."""
-    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
-
-
-@stage
 def rotate(m, v):
     """m·v for a 3×3 matrix (tuple of rows) and a 3-vector."""
     return (m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],

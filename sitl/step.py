@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections import namedtuple
 
 from quadsitl.compiled import borrow, kernel, stage
+from quadsitl.rotations import rotation_matrix
 from sitl import battery, body, electrics, environment, rotor, state
 from sitl.environment import LIFTOFF_CLEARANCE_M, MAX_PENETRATION_M
 from sitl.sensors.suite import sense
@@ -95,7 +96,7 @@ def derivative(x, u, wind, c, positions, axes, efficiency, contacts, soc_points,
     """ẋ at x into xdot, for rotor input u (ESC duty, or speed setpoints in rad/s) and the air's velocity wind (m/s,
     NED); the outputs into y too if `outputs` (the RK4 stages need none). Each stage: its own file."""
     n = len(u)
-    dcm = body.rotation_matrix(x[6], x[7], x[8], x[9])
+    dcm = rotation_matrix(x[6], x[7], x[8], x[9])
     omega_body = (x[10], x[11], x[12])
     electric = c.electric > 0.5
 
@@ -201,7 +202,7 @@ def constrain(x, n, c, contacts, contact, t, sink_rate):
         x[ROTOR0 + k] = max(x[ROTOR0 + k], 0.0)
     if c.ground < 0.5:
         return
-    depth = environment.ground_depth(x[2], body.rotation_matrix(x[6], x[7], x[8], x[9]), contacts, c.ground_down)
+    depth = environment.ground_depth(x[2], rotation_matrix(x[6], x[7], x[8], x[9]), contacts, c.ground_down)
     if depth > MAX_PENETRATION_M:
         x[2] -= depth - MAX_PENETRATION_M
         x[5] = min(x[5], 0.0)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadsitl.rotations import rotation_matrix
 from sitl import battery as batt
 from sitl import body, environment, step
 from sitl.airframe import Airframe, Battery
@@ -93,7 +94,7 @@ class PlantModel:
     def ground_depth(self, x: np.ndarray) -> float:
         """How far the lowest contact point is below the ground plane (m; negative when clear of it)."""
         q = x[QUAT] / np.linalg.norm(x[QUAT])
-        return environment.ground_depth(float(x[2]), body.rotation_matrix(*q.tolist()), self.contacts.ravel(),
+        return environment.ground_depth(float(x[2]), rotation_matrix(*q.tolist()), self.contacts.ravel(),
                                         self.environment.ground_down_m)
 
     def resting_state(self, north: float = 0.0, east: float = 0.0, yaw: float = 0.0) -> np.ndarray:

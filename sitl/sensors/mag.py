@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from quadsitl.compiled import stage
-from sitl.body import rotate_back, rotation_matrix
+from quadsitl.rotations import rotation_matrix
+from sitl.body import rotate_back
 from sitl.sensors.base import bias_walk, reading
 
 NOISE_WIDTH = 6  # standard normals per sample: walk, white (3 each)
