@@ -24,7 +24,6 @@ from autopilot.estimator.base import Estimator
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import declination_rad, today_utc, within_span
 from quadsitl.atmosphere import altitude_from_pressure_m
-from quadsitl.rotations import rotation_matrix, wrap_pi
 
 G = 9.80665
 BARO_ZERO_SAMPLES = 25
@@ -47,8 +46,16 @@ O_RATES, O_ACC, O_POS, O_VEL, N_OUT = 0, 3, 6, 9, 12
 
 
 @numba.njit(cache=True)
-def _attitude(st):
-    return st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3]
+def wrap_pi(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@numba.njit(cache=True)
+def dcm(w, x, y, z):
+    """R(q), body → NED, row by row."""
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 @numba.njit(cache=True)
@@ -56,7 +63,7 @@ def tilt_error_body(st, inp):
     """The attitude error to correct, body axes: with GPS, the error its velocity changes showed (NED, see
     ComplementaryEstimator._gps_tilt_error) rotated into the body; without, the accelerometer against −g, weighted
     down when it reads anything but 1 g."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_matrix(*_attitude(st))
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
     if inp[I_HAS_TILT] != 0.0:
         ex, ey, ez = inp[I_TILT], inp[I_TILT + 1], inp[I_TILT + 2]
         return r00 * ex + r10 * ey + r20 * ez, r01 * ex + r11 * ey + r21 * ez, r02 * ex + r12 * ey + r22 * ez
@@ -73,7 +80,7 @@ def tilt_error_body(st, inp):
 @numba.njit(cache=True)
 def heading_correction_body(st, inp):
     """The magnetometer's heading error as a rotation rate about world z, in body axes (−kp·error·Rᵀ·ẑ)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_matrix(*_attitude(st))
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
     mx, my, mz = inp[I_MAG], inp[I_MAG + 1], inp[I_MAG + 2]
     error = wrap_pi(math.atan2(r10 * mx + r11 * my + r12 * mz, r00 * mx + r01 * my + r02 * mz) - inp[I_DECLINATION])
     wz = -inp[I_KP_MAG] * error
@@ -124,7 +131,7 @@ def predict(st, inp, out):
     wx, wy, wz = inp[I_GYRO] - st[S_BIAS], inp[I_GYRO + 1] - st[S_BIAS + 1], inp[I_GYRO + 2] - st[S_BIAS + 2]
     out[O_RATES], out[O_RATES + 1], out[O_RATES + 2] = wx, wy, wz
     integrate_attitude(st, wx + c0, wy + c1, wz + c2, dt)
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_matrix(*_attitude(st))
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
     ax, ay, az = inp[I_ACC], inp[I_ACC + 1], inp[I_ACC + 2]
     f0, f1, f2 = r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az, r20 * ax + r21 * ay + r22 * az
     st[S_FORCE] += f0 * dt
