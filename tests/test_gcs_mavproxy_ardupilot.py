@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from quadsitl.geodesy import GeoPoint
+from quadsitl.geodesy import GeoPoint, LocalFrame
 from tools.mission_files import save_waypoints, square_mission
 from tools.simulation import Simulation
 
@@ -83,7 +83,12 @@ def test_mavproxy_flies_the_ardupilot_flavour_with_its_ardupilot_commands(tmp_pa
             child.expect("DISARMED", timeout=30)
             sim.sleep(1.0)
             end = sim.position
-            assert math.hypot(end.n - sim.start_position.n, end.e - sim.start_position.e) < 2.0
+            # ArduCopter's RTL (RALLY_INCL_HOME 1) lands at the nearest of home and the rally points: the rally point
+            # is ~22 m north of home, and which is nearer depends on where on the square MAVProxy's RTL came
+            rally_n, rally_e, _ = LocalFrame(CMAC).to_ned(CMAC.lat_deg + 0.0002, CMAC.lon_deg, CMAC.alt_m)
+            landed = min(math.hypot(end.n - n, end.e - e) for n, e in ((sim.start_position.n, sim.start_position.e),
+                                                                          (rally_n, rally_e)))
+            assert landed < 2.0, (end, rally_n, rally_e)
             assert abs(end.d - sim.start_position.d) < 0.3
             assert "geofence" not in sim.failsafes
         finally:
