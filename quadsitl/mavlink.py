@@ -150,7 +150,30 @@ class Spin:
             self.hits = self.misses = 0
 
 
-class UdpLink:
+class Framing:
+    """The framing a MAVLink link does for its own messages, on its codec `self.mav`: one numbering per link."""
+
+    def pack(self, msg) -> bytes:
+        """The frame for msg, with this link's next sequence number (receivers count lost packets by it)."""
+        data = mavlink_fast.pack(msg, self.mav)
+        self._next_seq()
+        return data
+
+    def _next_seq(self) -> None:
+        """The number the next frame packed here carries: receivers count lost packets by the gaps."""
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+
+    def pack_again(self, frame: bytes, msg) -> bytes:
+        """msg as pack(msg) gives it, from the frame another link with our ids packed (only the number differs)."""
+        data = mavlink_fast.renumber(frame, self.mav.seq, msg.crc_extra) if not self.mav.signing.sign_outgoing \
+            else None
+        if data is None:
+            return self.pack(msg)
+        self._next_seq()
+        return data
+
+
+class UdpLink(Framing):
     """One MAVLink endpoint over UDP."""
 
     def __init__(self, name: str, sysid: int, compid: int, *, local: Address | socket.socket = ("127.0.0.1", 0),
@@ -171,16 +194,6 @@ class UdpLink:
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def pack(self, msg) -> bytes:
-        """The frame for msg, with this link's next sequence number (receivers count lost packets by it)."""
-        data = mavlink_fast.pack(msg, self.mav)
-        self._next_seq()
-        return data
-
-    def _next_seq(self) -> None:
-        """The number the next frame packed here carries: receivers count lost packets by the gaps."""
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-
     def send(self, msg, to: Address | None = None) -> bytes | None:
         """Pack and send to `to` or the peer; returns the bytes, or None if there is nobody to send to yet."""
         target = to or self.remote
@@ -190,15 +203,6 @@ class UdpLink:
         self.send_bytes(data, target)
         if self.tap:
             self.tap(self.name, "out", data, msg)
-        return data
-
-    def pack_again(self, frame: bytes, msg) -> bytes:
-        """msg as pack(msg) gives it, from the frame another link with our ids packed (only the number differs)."""
-        data = mavlink_fast.renumber(frame, self.mav.seq, msg.crc_extra) if not self.mav.signing.sign_outgoing \
-            else None
-        if data is None:
-            return self.pack(msg)
-        self._next_seq()
         return data
 
     def send_values(self, cls, values, to: Address | None = None) -> bytes | None:

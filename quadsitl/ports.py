@@ -42,13 +42,3 @@ class InstancePorts:
     @property
     def api(self) -> int:
         return API_PORT + self.instance
-
-
-def local_port_or_any(port: int, host: str = HOST) -> int:
-    """The conventional local port if it is free, else 0 (any): the peer replies to whichever we send from."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return 0
-    return port

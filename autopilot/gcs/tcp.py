@@ -16,15 +16,14 @@ import select
 import socket
 from collections import deque
 
-from quadsitl import mavlink_fast
 from quadsitl.errors import UserError
-from quadsitl.mavlink import Address, codec
+from quadsitl.mavlink import Address, Framing, codec
 
 CLIENTS = 8
 READ_BYTES = 1024  # per read: at most ~85 frames wait beyond a call's share
 
 
-class TcpLink:
+class TcpLink(Framing):
     def __init__(self, name: str, sysid: int, compid: int, *, local, tap=None):
         """local: the address to listen on, or (listening socket, [(connection, client)]) handed over by the herald,
         with what its clients sent meanwhile still waiting in their sockets."""
@@ -55,19 +54,6 @@ class TcpLink:
 
     def fileno(self) -> int:
         return self.sock.fileno()
-
-    def pack(self, msg) -> bytes:
-        data = mavlink_fast.pack(msg, self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return data
-
-    def pack_again(self, frame: bytes, msg) -> bytes:
-        data = mavlink_fast.renumber(frame, self.mav.seq, msg.crc_extra) if not self.mav.signing.sign_outgoing \
-            else None
-        if data is None:
-            return self.pack(msg)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return data
 
     def send(self, msg, to: Address | None = None):
         if to is None:
