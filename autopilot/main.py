@@ -68,25 +68,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
 
 
-def parse_param_overrides(items: list[str]) -> dict[str, float]:
-    """--param NAME=VALUE items, each checked against the parameter registry (name known, value in range)."""
-    from autopilot.params import ParamError, Params
-    from quadsitl.errors import UserError
-
-    out, registry = {}, Params()
-    for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep:
-            raise UserError(f"--param {item!r}: expected NAME=VALUE")
-        try:
-            out[name] = registry.set(name, float(value))
-        except ValueError as exc:
-            detail = exc if isinstance(exc, ParamError) else "value must be a number"
-            raise UserError(f"--param {item!r}: {detail}") from None
-    return out
-
-
 class Autopilot:
     def __init__(self, vehicle, params, make_estimator, plant_address, sysid: int, script=None,
                  quiet: bool = False, param_file=None):
@@ -351,7 +332,7 @@ def build_autopilot(args: argparse.Namespace, links: list | None = None, before_
     """The autopilot of these arguments; links: ground_links(args) if computed already; before_ground(): called
     just before the ground links bind."""
     from autopilot.estimator import ComplementaryEstimator, TruthEstimator
-    from autopilot.params import ParamError, Params
+    from autopilot.params import ParamError, Params, parse_overrides
     from autopilot.script import ScriptRunner, parse
     from quadsitl.errors import UserError
     from quadsitl.mavlink import parse_endpoint
@@ -370,7 +351,7 @@ def build_autopilot(args: argparse.Namespace, links: list | None = None, before_
     if not args.no_param_file:
         param_store.load_into(params, param_file)
     try:
-        for param, value in parse_param_overrides(args.param).items():
+        for param, value in parse_overrides(args.param).items():
             params.set(param, value)
         params.set("MAV_SYS_ID", ports.sysid)
         if args.estimator == "truth":

@@ -212,6 +212,24 @@ class Params:
 _INDEX = {d.name: i for i, d in enumerate(DEFINITIONS)}
 
 
+def parse_overrides(items: list[str]) -> dict[str, float]:
+    """--param NAME=VALUE items, each checked against the parameter registry (name known, value in range)."""
+    from quadsitl.errors import UserError
+
+    out, registry = {}, Params()
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise UserError(f"--param {item!r}: expected NAME=VALUE")
+        try:
+            out[name] = registry.set(name, float(value))
+        except ValueError as exc:
+            detail = exc if isinstance(exc, ParamError) else "value must be a number"
+            raise UserError(f"--param {item!r}: {detail}") from None
+    return out
+
+
 def markdown() -> str:
     lines = ["# Parameters", "", "Generated from `autopilot/params.py` (`python -m autopilot.params --markdown`).",
              "Every one is a MAVLink parameter (list/read/set, bytewise encoding); changes apply at once.", "",

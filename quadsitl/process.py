@@ -22,10 +22,10 @@ GC_THRESHOLDS = (20_000, 20, 100)
 def settle_heap() -> None:
     """Before a process's frame loop: move everything built so far (modules, numba's compiled code, the vehicle) out
     of the cyclic garbage collector's sight, and collect young objects less often. A full collection walked ~115,000
-    startup objects, 30-45 ms at a time, inside a frame; in lockstep that is time added to the run."""
+    startup objects, 30-45 ms at a time, inside a frame; in lockstep that is time added to the run. No collection
+    first: at this point one frees nothing (measured) and takes 70-170 ms of the start."""
     import gc
 
-    gc.collect()
     gc.freeze()
     gc.set_threshold(*GC_THRESHOLDS)
 

@@ -13,7 +13,7 @@ from autopilot.params import BY_NAME, Params
 from autopilot.vehicle import load_params_file
 from sitl.airframe import available_airframes, load_airframe
 from tools.simulation import Simulation
-from tools.vehicle_params import derive, params_text, rate_authority
+from tools.vehicle_params import derive, params_text, rate_authority, write_params_file
 
 
 def test_the_defaults_describe_the_default_airframe():
@@ -80,6 +80,24 @@ def test_airframe_control_params_override_the_derived_ones(tmp_path):
     path.write_text(text)
     p = derive(load_airframe(path))
     assert p["MC_ROLLRATE_P"] == 0.15 and p["MPC_XY_CRUISE"] == 3.0
+
+
+def test_a_derived_file_is_reused_until_its_airframe_changes(tmp_path):
+    airframe = tmp_path / "x.toml"
+    airframe.write_text(load_airframe("default").text)
+    path = write_params_file(str(airframe), tmp_path / "run", instance=2)
+    assert path.name == "default_i2.params" and path.read_text().startswith("# Onboard parameters for Vehicle 3\n")
+    mtime = path.stat().st_mtime_ns
+    assert write_params_file(str(airframe), tmp_path / "run", instance=2).stat().st_mtime_ns == mtime  # reused
+    path.write_text(path.read_text().replace("MC_ROLLRATE_P", "MC_PITCHRATE_P", 1))  # hand-edited
+    # then the airframe changes: derived again
+    airframe.write_text(airframe.read_text() + "\n[control.params]\nMPC_XY_CRUISE = 3.0\n")
+    params = Params()
+    load_params_file(params, write_params_file(str(airframe), tmp_path / "run", instance=2))
+    assert params["MPC_XY_CRUISE"] == 3.0
+    assert params["MC_ROLLRATE_P"] == derive(load_airframe(airframe))["MC_ROLLRATE_P"]
+    stale = write_params_file(str(airframe), tmp_path / "run", instance=3)
+    assert stale.read_text() != path.read_text() and "Vehicle 4" in stale.read_text()  # another sysid, another key
 
 
 @pytest.mark.parametrize("content, fragment", [

@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _specs(args: argparse.Namespace):
-    from autopilot.main import parse_param_overrides
+    from autopilot.params import parse_overrides
     from autopilot.script import parse as parse_script
     from quadsitl.errors import UserError
     from tools.launch import VehicleSpec, check_tcp_port_free, check_udp_port_free
@@ -55,7 +55,7 @@ def _specs(args: argparse.Namespace):
     if args.instance + args.instances > 100:
         raise UserError(f"--instance {args.instance} --instances {args.instances}: instances go up to 99")
     load_airframe(args.airframe)
-    params = parse_param_overrides(args.param)
+    params = parse_overrides(args.param)
     if args.script:
         parse_script(args.script)
     for url in args.mavlink:
@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
                 running.remove(v)
                 why = "duration reached" if name == "plant" else "script finished"
                 print(f"quadsitl up: vehicle instance {v.spec.instance}: {why}, stopped", flush=True)
-            time.sleep(0.1)
+            time.sleep(0.02)  # a child that ends is noticed within 20 ms
         return 0
     except KeyboardInterrupt:
         print("quadsitl up: stopping", flush=True)

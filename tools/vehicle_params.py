@@ -15,6 +15,7 @@ The autopilot knows its vehicle only by these (autopilot/vehicle.py reads the fi
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from pathlib import Path
 
@@ -24,6 +25,10 @@ G = 9.80665
 RATE_LOOP = {"ROLL": (18.0, 8.0, 0.4, 6.0), "PITCH": (18.0, 8.0, 0.4, 6.0), "YAW": (8.0, 2.0, 0.0, 6.0)}
 INTEGRATOR_LIMIT_NAMES = {"ROLL": "MC_RR_INT_LIM", "PITCH": "MC_PR_INT_LIM", "YAW": "MC_YR_INT_LIM"}
 SIGNIFICANT = 6  # digits written
+ROOT = Path(__file__).resolve().parents[1]
+DERIVED_BY = ("tools/vehicle_params.py", "sitl/*.py", "quadsitl/*.py", "autopilot/params.py", "autopilot/vehicle.py",
+              "autopilot/control/*.py")  # the code a derived file depends on (derivation_key)
+KEY_PREFIX = "# quadsitl derivation key "
 
 
 def fit_thrust_model_factor(airframe) -> float:
@@ -121,15 +126,34 @@ def params_text(airframe, sysid: int = 1) -> str:
     return "\n".join(lines) + "\n"
 
 
+def derivation_key(airframe, sysid: int) -> str:
+    """What a derived file depends on: the airframe's text, the system id and the code that derives it (this file,
+    the plant's models, the autopilot's mixer and registry), as one SHA-256."""
+    digest = hashlib.sha256(f"{sysid}\n{airframe.text}".encode())
+    for path in sorted(p for pattern in DERIVED_BY for p in ROOT.glob(pattern)):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def write_params_file(airframe_name: str, folder: str | Path, instance: int = 0) -> Path:
-    """Derive the parameters of `airframe_name` (name or TOML path) into folder/<airframe>_i<instance>.params."""
+    """Derive the parameters of `airframe_name` (name or TOML path) into folder/<airframe>_i<instance>.params. A file
+    there from the same airframe by the same code (its key line) is kept as it is: deriving imports numba (~0.4 s),
+    which every start would otherwise wait for."""
     from sitl.airframe import load_airframe
 
     airframe = load_airframe(airframe_name)
     path = Path(folder) / f"{airframe.name}_i{instance}.params"
+    key_line = f"{KEY_PREFIX}{derivation_key(airframe, instance + 1)}\n"
+    try:
+        with open(path, encoding="utf-8") as old:
+            if key_line in old.read(4096).splitlines(keepends=True):
+                return path
+    except (OSError, UnicodeDecodeError):
+        pass  # none yet, or not ours: derive it
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(params_text(airframe, instance + 1))
+        first, rest = params_text(airframe, instance + 1).split("\n", 1)  # QGC's title line stays the first
+        path.write_text(f"{first}\n{key_line}{rest}")
     except OSError as exc:
         from quadsitl.errors import UserError
 
