@@ -339,7 +339,9 @@ class HilServer:
         interval = self._resend.timeout() if self.answered_us >= 0 else HANDSHAKE_RESEND_S
         resend_at, silent_said, resent = waited_since + interval, False, False
         try:
-            while not self._take_messages():
+            while True:  # waits first: the answer cannot be in before the autopilot has seen the frame
+                if self.link.wait(max(0.0, resend_at - time.monotonic()), self._spin) and self._take_messages():
+                    break
                 now = time.monotonic()
                 if now >= resend_at:
                     self.link.send_bytes(frame_bytes)
@@ -355,7 +357,6 @@ class HilServer:
                         f"the autopilot has not answered the frame at t={self.time_us / 1e6:.3f} s"
                     self.say(f"{whom} for {SILENCE_SAY_S:g} s of wall time; still waiting (lockstep: simulation "
                              "time stands still until it does)")
-                self.link.wait(resend_at - now, self._spin)
             if silent_said:
                 self.say(f"the autopilot answered after {time.monotonic() - waited_since:.1f} s; going on")
             if not resent:  # a clean sample of how long answers take

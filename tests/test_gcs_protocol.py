@@ -171,9 +171,10 @@ def test_set_mode_message_arm_takeoff_mission_rtl(sim):
 
 
 def test_timesync_and_message_interval(sim):
+    sim.wait_until(lambda: sim.sim_time > 0.1, 5.0, "the simulation clock running")
     sim.mav.mav.timesync_send(0, 123456789)
     reply = sim.wait_message("TIMESYNC", lambda m: m.ts1 == 123456789)
-    assert reply.tc1 > 0
+    assert reply.tc1 >= 100_000_000  # our clock: simulation time, in ns
     assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 10_000) == M.MAV_RESULT_ACCEPTED
     attitudes = sim.collect("ATTITUDE")
     sim.wait_until(lambda: len(attitudes) >= 100, 5.0, "100 ATTITUDE messages")

@@ -115,6 +115,7 @@ class GroundLink:
     default_remote: Address | None
     peers: OrderedDict = field(default_factory=OrderedDict)  # Address → Peer, least recently heard first
     schedule: Schedule = field(default_factory=Schedule)  # the default remote's and every peer's without their own
+    own_schedules: bool = False  # a peer has asked for its own rates: look at every peer's schedule every frame
     dropped: int = 0  # datagrams read and dropped beyond the per-frame budget
     full_calls: int = 0  # service() calls in a row that used this link's whole share
 
@@ -136,6 +137,7 @@ class GroundLink:
         peer = self.heard(addr, time.monotonic())
         if peer.schedule is None:
             peer.schedule = Schedule(dict(self.schedule.intervals_us), table=self.schedule.table)
+            self.own_schedules = True
         return peer.schedule
 
     def targets(self, now_wall: float) -> list[Address]:
@@ -331,6 +333,8 @@ class GroundInterface:
         for gl in self.links:
             if not gl.default_remote and not gl.peers:
                 continue
+            if t_us < gl.schedule.next_any_us and not gl.own_schedules:
+                continue  # nothing due on this link (most frames: streams run at 50 Hz and less, frames at 250)
             targets = gl.targets(now_wall)
             shared = [a for a in targets if a not in gl.peers or gl.peers[a].schedule is None]
             if shared:
@@ -441,9 +445,10 @@ class GroundInterface:
             self.last_gcs_heartbeat_wall = time.monotonic()
 
     def _on_timesync(self, msg, source) -> None:
-        if msg.tc1 == 0:
-            now_ns = (self.ap.last_us or 0) * 1000
-            self.reply(mavlink.MAVLink_timesync_message(now_ns, msg.ts1), source)
+        """Answer a request (tc1 0) with our clock, simulation time. Not before the first frame: a reply whose tc1 is
+        0 would read as a request (the peer asks again)."""
+        if msg.tc1 == 0 and self.ap.last_us:
+            self.reply(mavlink.MAVLink_timesync_message(self.ap.last_us * 1000, msg.ts1), source)
 
     def _on_request_data_stream(self, msg, source) -> None:
         """Legacy stream requests (MAVProxy sends them): start_stop = 0 stops all, else back to our rates; for the
