@@ -6,8 +6,9 @@ Python they are plain Python (no compiling, no dispatcher); called from a kernel
 NUMBA_DISABLE_JIT=1 the kernel is plain Python too: the same source, run as the readable reference.
 
 numba's on-disk cache of a kernel is keyed on the kernel's own file only; a kernel that calls stage functions in other
-files would silently keep old code after one of them changed. `kernel` keys it on the file of every stage function
-and of every module it names (for their constants) as well.
+files would silently keep old code after one of them changed. `kernel` keys it on the files of the stage functions it
+reaches by name (`dependencies`) and of the modules it names for their constants as well. Only those: the plant's and
+the autopilot's kernels each follow their own files, whichever of them a process happened to import first.
 
 numba counts references to every array it passes: each call of a compiled helper, each view taken, adds an atomic
 increment and decrement on the array's owner (NRT_incref / NRT_decref). In the plant's RK4 loop, with its many views
@@ -32,7 +33,7 @@ from numba.np.arrayobj import make_array
 # non-physical values) or by an explicit guard.
 JIT_OPTIONS = {"error_model": "numpy"}
 
-_STAGE_FILES: set[str] = set()  # the files of every stage function: what a kernel's cache depends on
+_STAGES: dict[int, object] = {}  # every stage function, by id: what a kernel can reach and so depends on
 
 
 def stage(fn):
@@ -42,8 +43,43 @@ def stage(fn):
     that calls it: keep the levels of composition few (cold compile time); the leaves may be many. Every stage is
     inlined into its caller by LLVM (numba's forceinline): the hot path has no calls with their arguments copied, and
     each stage compiles for one set of flags only (a callee inherits forceinline from its caller)."""
-    _STAGE_FILES.add(os.path.abspath(inspect.getfile(fn)))
+    _STAGES[id(fn)] = fn
     return register_jitable(forceinline=True, **JIT_OPTIONS)(fn)
+
+
+def _names(code) -> set[str]:
+    """The global and attribute names a code object uses, with those of the code nested in it."""
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if inspect.iscode(const):
+            names |= _names(const)
+    return names
+
+
+def dependencies(fn) -> set[str]:
+    """The source files of fn and of every stage function it reaches by name (a global of its module, or an
+    attribute of a module it names: `battery.open_circuit_voltage`), and of those they reach in turn."""
+    files: set[str] = set()
+    todo, seen = [fn], set()
+    while todo:
+        f = todo.pop()
+        if id(f) in seen:
+            continue
+        seen.add(id(f))
+        files.add(os.path.abspath(inspect.getfile(f)))
+        names = _names(f.__code__)
+        spaces = [f.__globals__]
+        modules_seen = set()
+        while spaces:
+            space = spaces.pop()
+            for name in names:
+                value = space.get(name) if isinstance(space, dict) else getattr(space, name, None)
+                if isinstance(value, ModuleType) and id(value) not in modules_seen:
+                    modules_seen.add(id(value))
+                    spaces.append(value)  # a module named: its stages named by attribute (`atmosphere.pressure_Pa`)
+                elif id(value) in _STAGES and _STAGES[id(value)] is value:
+                    todo.append(value)
+    return files
 
 
 def source_stamp(files) -> tuple:
@@ -56,15 +92,15 @@ def source_stamp(files) -> tuple:
 
 
 def kernel(*modules: ModuleType):
-    """Decorator: the process's compiled entry point, cached on disk for as long as its own file, every stage
-    function's file and the files of `modules` (others whose constants it reads) are unchanged. Apply it after
-    importing every module whose stage functions the kernel calls."""
+    """Decorator: the process's compiled entry point, cached on disk for as long as its own file, the files of the
+    stage functions it reaches (`dependencies`) and the files of `modules` (others whose constants it reads) are
+    unchanged. Apply it after the stage functions it calls are defined and imported (a kernel ends its file)."""
 
     def wrap(fn):
         dispatcher = numba.njit(cache=True, **JIT_OPTIONS)(fn)
         if config.DISABLE_JIT:
             return dispatcher
-        files = {os.path.abspath(inspect.getfile(fn)), *_STAGE_FILES, *(os.path.abspath(m.__file__) for m in modules)}
+        files = dependencies(fn) | {os.path.abspath(m.__file__) for m in modules}
         dispatcher._cache = _DependentCache(dispatcher.py_func, files)
         return dispatcher
 

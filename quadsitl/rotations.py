@@ -28,18 +28,16 @@ def quat_to_dcm(q: np.ndarray) -> np.ndarray:
     return np.array(rotation_matrix(*(float(v) for v in q)))
 
 
+@stage
+def quat_product(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float, bz: float):
+    """Hamilton product a ⊗ b of two quaternions given by their components, as a tuple (w, x, y, z) (a stage)."""
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
+    return np.array(quat_product(*(float(v) for v in a), *(float(v) for v in b)))
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -57,13 +55,18 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
+@stage
+def heading(w: float, x: float, y: float, z: float) -> float:
+    """The ZYX yaw (rad, −π..π) of the unit quaternion q = (w, x, y, z): the heading (a stage)."""
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
     """ZYX Euler angles (roll, pitch, yaw) in radians of the unit quaternion q."""
     w, x, y, z = q
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    return roll, pitch, heading(w, x, y, z)
 
 
 def quat_to_euler_deg(q) -> tuple[float, float, float]:

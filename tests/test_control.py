@@ -114,8 +114,9 @@ def test_the_same_source_runs_as_plain_python_with_the_same_results():
         from autopilot.estimator import complementary
         from autopilot.control.cascade import FlightController, TrajectorySetpoint, AttitudeSetpoint
         from autopilot.params import Params
-        compiled = [hasattr(f, "py_func") for f in (cascade.cascade_update, mixer.mix, pid.pid_update,
-                                                    complementary.predict)]
+        # the kernels are compiled (unless NUMBA_DISABLE_JIT); their stage functions are plain Python from Python
+        compiled = [hasattr(f, "py_func") for f in (cascade.cascade_update, complementary.predict, mixer.mix,
+                                                    pid.pid_update, cascade.thrust_to_attitude)]
         controller = FlightController(Params(), 4)
         est = complementary.ComplementaryEstimator(Params())
         est.aligned_at = 0
@@ -137,5 +138,5 @@ def test_the_same_source_runs_as_plain_python_with_the_same_results():
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
         assert done.returncode == 0, done.stderr
         runs[jit] = json.loads(done.stdout)
-    assert runs["0"]["compiled"] == [True] * 4 and runs["1"]["compiled"] == [False] * 4
+    assert runs["0"]["compiled"] == [True, True, False, False, False] and runs["1"]["compiled"] == [False] * 5
     assert np.array(runs["1"]["out"]) == pytest.approx(np.array(runs["0"]["out"]), rel=1e-9, abs=1e-12)

@@ -1,8 +1,10 @@
 """The control cascade: position → velocity → attitude → body rate → mixer, one implementation.
 
-Each loop is a small numba-compiled function on plain arrays, named after what it computes; `cascade_update`
-composes them for one frame and `FlightController` packs the estimate and setpoint in and the status out. Under
-NUMBA_DISABLE_JIT=1 the same source runs as plain Python: that is the readable reference (no second copy).
+Each loop is a small stage function on plain arrays (quadsitl.compiled), named after what it computes;
+`cascade_update`, the controller's one compiled kernel, composes them for one frame, with the PIDs (pid.py), the mixer
+(mixer.py) and the shared core's rotations (quadsitl.rotations), and `FlightController` packs the estimate and
+setpoint in and the status out. Under NUMBA_DISABLE_JIT=1 the same source runs as plain Python: that is the readable
+reference (no second copy).
 
 Units: positions m and velocities m/s (NED); the velocity loop commands a kinematic acceleration (m/s²), turned into a
 thrust vector with the hover thrust (MPC_THR_HOVER, then estimated in flight); the attitude loop commands body rates
@@ -16,12 +18,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from autopilot.control.mixer import mix, motor_command, normalized_allocation, rotor_geometry
 from autopilot.control.pid import N_GAINS, N_STATE as PID_STATE, D_TERM, P_TERM, gains_row, pid_reset, pid_update
 from autopilot.params import Params
+from quadsitl.compiled import borrow, kernel, stage
+from quadsitl.rotations import heading, quat_product, rotation_matrix
 
 G = 9.80665
 NAN = float("nan")
@@ -88,21 +91,11 @@ class ControlStatus:
 
 
 # --- quaternions ---------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
-def quat_multiply(aw, ax, ay, az, bw, bx, by, bz):
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-@numba.njit(cache=True)
+@stage
 def body_z(w, x, y, z):
     """The body z axis (down through the floor) in world axes: the third column of R(q)."""
-    return 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
-
-
-@numba.njit(cache=True)
-def heading(w, x, y, z):
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    r = rotation_matrix(w, x, y, z)
+    return r[0][2], r[1][2], r[2][2]
 
 
 def yaw_of(q) -> float:
@@ -110,7 +103,7 @@ def yaw_of(q) -> float:
     return heading(q[0], q[1], q[2], q[3])
 
 
-@numba.njit(cache=True)
+@stage
 def thrust_to_attitude(t0, t1, t2, yaw):
     """The attitude whose body −z points along the thrust vector (NED), with the given yaw (PX4 bodyzToAttitude)."""
     n = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
@@ -150,7 +143,7 @@ def attitude_from_thrust(thrust_ned, yaw: float) -> tuple[float, float, float, f
 
 
 # --- the loops ------------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@stage
 def velocity_setpoint(inp, cfg, out):
     """Position P → velocity setpoint (m/s, NED, into out) and the acceleration feed-forward that goes with it.
 
@@ -215,7 +208,7 @@ def velocity_setpoint(inp, cfg, out):
     return a0, a1, a2
 
 
-@numba.njit(cache=True)
+@stage
 def thrust_vector(inp, cfg, gains, pids, st, ff0, ff1, ff2, out):
     """Velocity PIDs → acceleration (m/s², into out) → thrust vector (NED, fraction of full thrust), with the
     horizontal acceleration, tilt and collective limits."""
@@ -250,7 +243,7 @@ def thrust_vector(inp, cfg, gains, pids, st, ff0, ff1, ff2, out):
     return t0, t1, t2
 
 
-@numba.njit(cache=True)
+@stage
 def attitude_rates(inp, cfg, sw, sx, sy, sz, yaw_rate_ff, out):
     """Quaternion attitude control with reduced yaw priority (Brescianini et al., as PX4's AttitudeControl):
     body-rate setpoint (rad/s, into out) for the attitude setpoint (sw, sx, sy, sz)."""
@@ -264,14 +257,14 @@ def attitude_rates(inp, cfg, sw, sx, sy, sz, yaw_rate_ff, out):
         rw, rx, ry, rz = sw, sx, sy, sz
     else:
         n = math.sqrt(v * v + c0 * c0 + c1 * c1 + c2 * c2)
-        rw, rx, ry, rz = quat_multiply(v / n, c0 / n, c1 / n, c2 / n, w, x, y, z)
+        rw, rx, ry, rz = quat_product(v / n, c0 / n, c1 / n, c2 / n, w, x, y, z)
     # add back a share of the yaw error
-    mw, mx, my, mz = quat_multiply(rw, -rx, -ry, -rz, sw, sx, sy, sz)
+    mw, mx, my, mz = quat_product(rw, -rx, -ry, -rz, sw, sx, sy, sz)
     qw = max(-1.0, min(1.0, abs(mw)))
     qz = max(-1.0, min(1.0, mz if mw >= 0 else -mz))
     yw = cfg[C_YAW_WEIGHT]
-    tw, tx, ty, tz = quat_multiply(rw, rx, ry, rz, math.cos(yw * math.acos(qw)), 0.0, 0.0, math.sin(yw * math.asin(qz)))
-    ew, ex, ey, ez = quat_multiply(w, -x, -y, -z, tw, tx, ty, tz)
+    tw, tx, ty, tz = quat_product(rw, rx, ry, rz, math.cos(yw * math.acos(qw)), 0.0, 0.0, math.sin(yw * math.asin(qz)))
+    ew, ex, ey, ez = quat_product(w, -x, -y, -z, tw, tx, ty, tz)
     sign = 1.0 if ew >= 0 else -1.0
     r0, r1, r2 = 2.0 * sign * ex * cfg[C_ROLL_P], 2.0 * sign * ey * cfg[C_PITCH_P], 2.0 * sign * ez * cfg[C_YAW_P]
     if yaw_rate_ff != 0.0:  # the yaw-rate feed-forward, in body axes
@@ -282,7 +275,7 @@ def attitude_rates(inp, cfg, sw, sx, sy, sz, yaw_rate_ff, out):
     out[O_RATES_SP + 2] = max(-cfg[C_YAWRATE_MAX], min(cfg[C_YAWRATE_MAX], r2))
 
 
-@numba.njit(cache=True)
+@stage
 def estimate_hover(inp, cfg, st, collective):
     """Refine the hover thrust: a_up = (T/T_hover − 1)·g in steady flight (PX4 mc_hover_thrust_estimator idea)."""
     if cfg[C_USE_HTE] == 0.0:
@@ -297,7 +290,7 @@ def estimate_hover(inp, cfg, st, collective):
     st[S_HOVER] = max(0.05, min(0.9, hover))
 
 
-@numba.njit(cache=True)
+@stage
 def rate_torques(inp, gains, pids, st, out):
     """Body-rate PIDs → normalized torque (PX4 RateControl: K·(P·e + I·∫e − D·ω̇)); the integrators hold while the
     mixer could not deliver the last frame's torque."""
@@ -307,9 +300,13 @@ def rate_torques(inp, gains, pids, st, out):
                                           inp[I_DT], 0.0, hold, math.nan)
 
 
-@numba.njit(cache=True)
+# the last compiled function: its cache follows the files of the stages it calls (quadsitl.compiled)
+@kernel()
 def cascade_update(inp, cfg, gains, pids, allocation, st, out):
-    """One frame: the estimate and setpoint in `inp` → motor commands, rotor thrusts and the status into `out`."""
+    """One frame: the estimate and setpoint in `inp` → motor commands, rotor thrusts and the status into `out`.
+    The arrays are borrowed (quadsitl.compiled)."""
+    inp, cfg, gains, pids = borrow(inp), borrow(cfg), borrow(gains), borrow(pids)
+    allocation, st, out = borrow(allocation), borrow(st), borrow(out)
     n = allocation.shape[1]
     o = out[2 * n:]
     if inp[I_KIND] == KIND_TRAJECTORY:

@@ -8,17 +8,18 @@ the vehicle's size, and the rate gains (MC_*RATE_*) are on PX4's scale.
 
 Saturation keeps roll/pitch authority first: roll/pitch are scaled to fit, the collective moves to make room, and yaw
 gets what headroom is left. Rotor thrust fractions become motor commands through the thrust curve
-t = (1−f)·u + f·u² (PX4's THR_MDL_FAC).
+t = (1−f)·u + f·u² (PX4's THR_MDL_FAC). `mix` and `motor_command` are stage functions (quadsitl.compiled), compiled
+into the cascade's kernel; the set-up (`normalized_allocation`) is plain Python.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from autopilot.params import Params
+from quadsitl.compiled import stage
 
 
 def rotor_geometry(params: Params, count: int | None = None) -> list[tuple[float, float, float]]:
@@ -50,7 +51,7 @@ def normalized_allocation(rotors: list[tuple[float, float, float]]) -> np.ndarra
     return mix
 
 
-@numba.njit(cache=True)
+@stage
 def mix(allocation, roll, pitch, yaw, collective, fractions):
     """Thrust fractions (0..1 of full thrust) per rotor into `fractions` for normalized torques (FRD) and a
     collective 0..1, with `allocation` the 4 × n normalized pseudo-inverse (rows roll, pitch, yaw, thrust);
@@ -92,7 +93,7 @@ def mix(allocation, roll, pitch, yaw, collective, fractions):
     return saturated
 
 
-@numba.njit(cache=True)
+@stage
 def motor_command(thrust_fraction, thrust_model_factor, idle):
     """The command u (0..1, never below idle) whose thrust (1−f)·u + f·u² is the fraction (PX4's THR_MDL_FAC)."""
     f = thrust_model_factor

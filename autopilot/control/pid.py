@@ -1,8 +1,9 @@
 """A PID with output limits, anti-windup, derivative on measurement through a low-pass filter, and reset.
 
-One implementation, numba-compiled: `pid_update` and `pid_reset` work on row k of a gains array and a state array
-(the cascade keeps all its PIDs in one of each); under NUMBA_DISABLE_JIT=1 the same source runs as plain Python.
-`Pid` is the same for a Python caller that wants one PID object (the seed-000 controller).
+One implementation, two stage functions (quadsitl.compiled): `pid_update` and `pid_reset` work on row k of a gains
+array and a state array (the cascade keeps all its PIDs in one of each) and are compiled into the cascade's kernel;
+called from Python, and under NUMBA_DISABLE_JIT=1, they are the same source run as plain Python. `Pid` is the same for
+a Python caller that wants one PID object (the seed-000 controller).
 
 Time is passed in (dt in seconds of simulation time), never read from a clock.
 """
@@ -11,8 +12,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from quadsitl.compiled import stage
 
 # a row of the gains array
 KP, KI, KD, OUT_LO, OUT_HI, I_LIMIT, D_CUTOFF_HZ, I_WITHIN, N_GAINS = range(9)
@@ -27,7 +29,7 @@ def gains_row(kp: float, ki: float = 0.0, kd: float = 0.0, output_limits=(-math.
     return [kp, ki, kd, output_limits[0], output_limits[1], integral_limit, d_cutoff_hz, integrate_within]
 
 
-@numba.njit(cache=True)
+@stage
 def pid_update(gains, state, k, setpoint, measurement, dt, feedforward, hold_integral, measurement_rate):
     """u = ff + kp·e + ki·∫e − kd·ḿ (filtered), clamped to [lo, hi]; e = setpoint − measurement.
 
@@ -62,7 +64,7 @@ def pid_update(gains, state, k, setpoint, measurement, dt, feedforward, hold_int
     return min(hi, max(lo, feedforward + p_term + integral + d_term))
 
 
-@numba.njit(cache=True)
+@stage
 def pid_reset(gains, state, k, integral):
     """Forget the history (on mode changes); preload the integral (clamped); the last terms stay for the logs."""
     limit = gains[k, I_LIMIT]

@@ -7,9 +7,10 @@ accelerometer corrected by the barometer (vertical) and GPS (horizontal).
   for the autopilot's own UTC date, quadsitl.magfield).
 - Position/velocity: per axis, the third-order complementary filter of ArduPilot's AP_InertialNav (gains 3/τ, 3/τ²,
   1/τ³), with delayed GPS compared against the position history at the time of the fix.
-The 250 Hz prediction (`predict`) is one implementation in small numba-compiled functions on one state array; under
-NUMBA_DISABLE_JIT=1 the same source runs as plain Python. The barometer, GPS and alignment, at lower rates, are
-plain Python methods reading and writing that array.
+The 250 Hz prediction (`predict`, the estimator's one compiled kernel, quadsitl.compiled) is one implementation in
+small stage functions on one state array, with the shared core's rotations (quadsitl.rotations); under
+NUMBA_DISABLE_JIT=1 the same source runs as plain Python. The barometer, GPS and alignment, at lower rates, are plain
+Python methods reading and writing that array.
 """
 
 from __future__ import annotations
@@ -17,13 +18,14 @@ from __future__ import annotations
 import math
 from collections import deque
 
-import numba
 import numpy as np
 
 from autopilot.estimator.base import Estimator
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import declination_rad, today_utc, within_span
 from quadsitl.atmosphere import altitude_from_pressure_m
+from quadsitl.compiled import borrow, kernel, stage
+from quadsitl.rotations import quat_from_euler, quat_multiply, rotation_matrix, wrap_pi
 
 G = 9.80665
 BARO_ZERO_SAMPLES = 25
@@ -45,25 +47,12 @@ N_STATE = S_AXES + 3 * AXIS_SIZE
 O_RATES, O_ACC, O_POS, O_VEL, N_OUT = 0, 3, 6, 9, 12
 
 
-@numba.njit(cache=True)
-def wrap_pi(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-@numba.njit(cache=True)
-def dcm(w, x, y, z):
-    """R(q), body → NED, row by row."""
-    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
-
-
-@numba.njit(cache=True)
+@stage
 def tilt_error_body(st, inp):
     """The attitude error to correct, body axes: with GPS, the error its velocity changes showed (NED, see
     ComplementaryEstimator._gps_tilt_error) rotated into the body; without, the accelerometer against −g, weighted
     down when it reads anything but 1 g."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_matrix(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
     if inp[I_HAS_TILT] != 0.0:
         ex, ey, ez = inp[I_TILT], inp[I_TILT + 1], inp[I_TILT + 2]
         return r00 * ex + r10 * ey + r20 * ez, r01 * ex + r11 * ey + r21 * ez, r02 * ex + r12 * ey + r22 * ez
@@ -77,17 +66,17 @@ def tilt_error_body(st, inp):
     return weight * (my * ez - mz * ey), weight * (mz * ex - mx * ez), weight * (mx * ey - my * ex)
 
 
-@numba.njit(cache=True)
+@stage
 def heading_correction_body(st, inp):
     """The magnetometer's heading error as a rotation rate about world z, in body axes (−kp·error·Rᵀ·ẑ)."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_matrix(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
     mx, my, mz = inp[I_MAG], inp[I_MAG + 1], inp[I_MAG + 2]
     error = wrap_pi(math.atan2(r10 * mx + r11 * my + r12 * mz, r00 * mx + r01 * my + r02 * mz) - inp[I_DECLINATION])
     wz = -inp[I_KP_MAG] * error
     return r20 * wz, r21 * wz, r22 * wz
 
 
-@numba.njit(cache=True)
+@stage
 def integrate_attitude(st, wx, wy, wz, dt):
     """q ← normalize(q + ½·q⊗(0, ω)·dt)."""
     w, x, y, z = st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3]
@@ -98,7 +87,7 @@ def integrate_attitude(st, wx, wy, wz, dt):
     st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3] = qw * n, qx * n, qy * n, qz * n
 
 
-@numba.njit(cache=True)
+@stage
 def axis_filter_step(st, k, accel, dt):
     """One step of NED axis k's filter: the error feeds position, velocity and acceleration (gains 3/τ, 3/τ², 1/τ³),
     then the corrected acceleration is integrated."""
@@ -112,10 +101,13 @@ def axis_filter_step(st, k, accel, dt):
     st[a + VELOCITY] += dv
 
 
-@numba.njit(cache=True)
+# the last function: its cache follows the files of the stages it calls (quadsitl.compiled)
+@kernel()
 def predict(st, inp, out):
     """One IMU sample (250 Hz): the attitude from the gyro, corrected toward GPS or the accelerometer (learning the
-    gyro bias) and the magnetometer (Mahony), then position and velocity predicted with the NED acceleration."""
+    gyro bias) and the magnetometer (Mahony), then position and velocity predicted with the NED acceleration. The
+    arrays are borrowed (quadsitl.compiled)."""
+    st, inp, out = borrow(st), borrow(inp), borrow(out)
     dt = inp[I_DT]
     cx, cy, cz = tilt_error_body(st, inp)
     ki = inp[I_KI_ACC]
@@ -131,7 +123,7 @@ def predict(st, inp, out):
     wx, wy, wz = inp[I_GYRO] - st[S_BIAS], inp[I_GYRO + 1] - st[S_BIAS + 1], inp[I_GYRO + 2] - st[S_BIAS + 2]
     out[O_RATES], out[O_RATES + 1], out[O_RATES + 2] = wx, wy, wz
     integrate_attitude(st, wx + c0, wy + c1, wz + c2, dt)
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = dcm(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_matrix(st[S_Q], st[S_Q + 1], st[S_Q + 2], st[S_Q + 3])
     ax, ay, az = inp[I_ACC], inp[I_ACC + 1], inp[I_ACC + 2]
     f0, f1, f2 = r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az, r20 * ax + r21 * ay + r22 * az
     st[S_FORCE] += f0 * dt
@@ -229,8 +221,6 @@ class ComplementaryEstimator(Estimator):
             hx = mx * cp + my * sr * sp + mz * cr * sp
             hy = my * cr - mz * sr
             yaw = math.atan2(-hy, hx) + self.declination
-        from quadsitl.rotations import quat_from_euler
-
         self.q = quat_from_euler(roll, pitch, yaw)
 
     def on_sensor(self, msg) -> None:
@@ -357,8 +347,6 @@ class ComplementaryEstimator(Estimator):
 
     def _align_heading_after_declination(self) -> None:
         """Before the declination was known, north meant magnetic north: turn the estimate to true north."""
-        from quadsitl.rotations import quat_from_euler, quat_multiply
-
         turn = quat_from_euler(0.0, 0.0, self.declination)
         self.q = quat_multiply(turn, self.state[S_Q:S_Q + 4])
 
