@@ -91,3 +91,66 @@ def test_the_plant_kernel_compiles_for_one_signature():
     suite.sample_plant(0, plant)
     suite.frame_stepper(plant, 4)(np.zeros(3), 4000)
     assert len(sitl.step.frame.signatures) == 1, sitl.step.frame.signatures
+
+
+INDEX = """
+import json, sys
+from autopilot.control import cascade
+from autopilot.estimator import complementary
+
+kernels = {"predict": complementary.predict, "cascade_update": cascade.cascade_update}
+if sys.argv[1] == "write":  # an index as a compile leaves it, stamped with the source it was compiled from
+    for k in kernels.values():
+        k._cache._cache_file._save_index({"compiled": "from this source"})
+# numba's own check: the index is loaded only while the stamp it was written with is the source's stamp now
+print(json.dumps({name: k._cache._cache_file._load_index() != {} for name, k in kernels.items()}))
+"""
+
+
+def test_the_autopilot_kernels_cache_follows_the_shared_rotations(tmp_path):
+    """The estimator's and the cascade's kernels compile in quadsitl.rotations' stages: a change there invalidates
+    their cached code, a change in a shared file they do not use does not (numba's index and stamp, no compile)."""
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("autopilot", "quadsitl"):
+        shutil.copytree(root / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "index.py").write_text(INDEX)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path)}
+    env.pop("NUMBA_DISABLE_JIT", None)
+
+    def valid(step):
+        proc = subprocess.run([sys.executable, str(tmp_path / "index.py"), step], capture_output=True, text=True,
+                              timeout=120, env=env, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    both = {"predict": True, "cascade_update": True}
+    assert valid("write") == both
+    assert valid("read") == both  # nothing changed: loaded
+    with open(tmp_path / "quadsitl" / "geodesy.py", "a") as f:
+        f.write("\n# a change in a file neither kernel uses\n")
+    assert valid("read") == both
+    with open(tmp_path / "quadsitl" / "rotations.py", "a") as f:
+        f.write("\n# a change in the rotations both kernels compile in\n")
+    assert valid("read") == {"predict": False, "cascade_update": False}
+
+
+def test_each_kernel_follows_its_own_files_whatever_was_imported_first():
+    """The plant's kernel does not depend on the autopilot's files nor the autopilot's on the plant's, even in one
+    process that imported both: the plant and autopilot processes then share the caches pytest wrote."""
+    from autopilot.control import cascade
+    from autopilot.estimator import complementary
+    import sitl.step
+
+    if getattr(cascade.cascade_update, "_cache", None) is None:
+        pytest.skip("NUMBA_DISABLE_JIT: nothing is compiled")
+    root = Path(__file__).resolve().parents[1]
+
+    def files(k):
+        return {str(Path(f).relative_to(root)) for f in k._cache.files}
+
+    assert files(cascade.cascade_update) == {"autopilot/control/cascade.py", "autopilot/control/mixer.py",
+                                             "autopilot/control/pid.py", "quadsitl/rotations.py"}
+    assert files(complementary.predict) == {"autopilot/estimator/complementary.py", "quadsitl/rotations.py"}
+    assert not any(f.startswith("autopilot/") for f in files(sitl.step.frame))
