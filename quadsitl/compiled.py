@@ -1,8 +1,9 @@
-"""How models are written once and compiled: `stage` functions, one `kernel` per process, and `borrow`.
+"""How models are written once and compiled: `stage` functions, a `kernel` per compiled entry point, and `borrow`.
 
 A model is a set of small `stage` functions named after the maths, on floats, tuples and flat arrays. Called from
 Python they are plain Python (no compiling, no dispatcher); called from a kernel they are compiled into it. A
-`kernel` is the one numba-compiled entry point that composes them (the plant's frame: sitl/step.py). With
+`kernel` is the one numba-compiled entry point that composes them (the plant's frame: sitl/step.py; the autopilot's
+estimator prediction and control cascade: autopilot/estimator/complementary.py, autopilot/control/cascade.py). With
 NUMBA_DISABLE_JIT=1 the kernel is plain Python too: the same source, run as the readable reference.
 
 numba's on-disk cache of a kernel is keyed on the kernel's own file only; a kernel that calls stage functions in other

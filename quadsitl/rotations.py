@@ -16,8 +16,8 @@ from quadsitl.compiled import stage
 
 @stage
 def rotation_matrix(w: float, x: float, y: float, z: float):
-    """R(q), body (FRD) → NED, for the unit quaternion q = (w, x, y, z), as a tuple of rows (a stage: the plant's
-    and the estimator's kernels compile it in; the one place the formula is written)."""
+    """R(q), body (FRD) → NED, for the unit quaternion q = (w, x, y, z), as a tuple of rows (a stage: the plant's,
+    the estimator's and the cascade's kernels compile it in; the one place the formula is written)."""
     return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
