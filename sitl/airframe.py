@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from quadsitl.atmosphere import STANDARD_GRAVITY
 from quadsitl.errors import UserError
 from quadsitl.toml_table import Table as _Table
 
@@ -122,7 +123,7 @@ class Airframe:
     @property
     def hover_thrust_fraction(self) -> float:
         """Fraction of the rotors' full thrust that holds m·g (a first guess; the autopilot estimates it in flight)."""
-        return self.body.mass_kg * 9.80665 / (self.rotor_count * self.propulsion.max_thrust_N)
+        return self.body.mass_kg * STANDARD_GRAVITY / (self.rotor_count * self.propulsion.max_thrust_N)
 
 
 def resolve_airframe_path(name_or_path: str) -> Path:

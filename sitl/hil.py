@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from quadsitl.atmosphere import STANDARD_GRAVITY
 from quadsitl.geodesy import GeoPoint
 from quadsitl.mavlink import Address, Spin, UdpLink
 from quadsitl.rotations import quat_to_dcm
@@ -207,7 +208,7 @@ class HilServer:
         an, ae, ad = p.specific_force_body.tolist()
         wn, we, wd = self.wind_ned.tolist()
         airspeed = math.sqrt((vn - wn) ** 2 + (ve - we) ** 2 + (vd - wd) ** 2)
-        mg = 1000.0 / 9.80665
+        mg = 1000.0 / STANDARD_GRAVITY
         return mavlink.MAVLink_hil_state_quaternion_message(
             self.time_us, x[6:10], *x[10:13], int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
             _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), min(int(airspeed * 100), 65535),

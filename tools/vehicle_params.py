@@ -19,7 +19,9 @@ import hashlib
 import sys
 from pathlib import Path
 
-G = 9.80665
+from quadsitl.atmosphere import STANDARD_GRAVITY
+
+G = STANDARD_GRAVITY
 # The rate loops in angular acceleration (rad/s² per rad/s of error, per rad of integral, per rad/s² of rate change;
 # integral limit rad/s²): the tuning that flew every shipped airframe when gains were angular accelerations.
 RATE_LOOP = {"ROLL": (18.0, 8.0, 0.4, 6.0), "PITCH": (18.0, 8.0, 0.4, 6.0), "YAW": (8.0, 2.0, 0.0, 6.0)}

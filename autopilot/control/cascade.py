@@ -23,10 +23,11 @@ import numpy as np
 from autopilot.control.mixer import mix, motor_command, normalized_allocation, rotor_geometry
 from autopilot.control.pid import N_GAINS, N_STATE as PID_STATE, D_TERM, P_TERM, gains_row, pid_reset, pid_update
 from autopilot.params import Params
+from quadsitl.atmosphere import STANDARD_GRAVITY
 from quadsitl.compiled import borrow, kernel, stage
 from quadsitl.rotations import heading, quat_product, rotation_matrix
 
-G = 9.80665
+G = STANDARD_GRAVITY
 NAN = float("nan")
 PID_NAMES = ("rate_roll", "rate_pitch", "rate_yaw", "vel_n", "vel_e", "vel_d")  # rows of the PID arrays
 RATE_ROLL, VEL_N = 0, 3

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from quadsitl.atmosphere import STANDARD_GRAVITY
 from quadsitl.geodesy import GeoPoint, LocalFrame
 
 
@@ -17,7 +18,7 @@ class Estimate:
     acceleration: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # kinematic, NED
     q: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0, 0.0])
     rates: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # bias-corrected body rates
-    specific_force: list[float] = field(default_factory=lambda: [0.0, 0.0, -9.80665])
+    specific_force: list[float] = field(default_factory=lambda: [0.0, 0.0, -STANDARD_GRAVITY])
     origin: GeoPoint | None = None
     frame: LocalFrame | None = None
     # health, as the pre-arm checks and SYS_STATUS read it

@@ -21,13 +21,13 @@ from collections import deque
 import numpy as np
 
 from autopilot.estimator.base import Estimator
+from quadsitl.atmosphere import STANDARD_GRAVITY, altitude_from_pressure_m
 from quadsitl.geodesy import GeoPoint, LocalFrame
 from quadsitl.magfield import declination_rad, today_utc, within_span
-from quadsitl.atmosphere import altitude_from_pressure_m
 from quadsitl.compiled import borrow, kernel, stage
 from quadsitl.rotations import quat_from_euler, quat_multiply, rotation_matrix, wrap_pi
 
-G = 9.80665
+G = STANDARD_GRAVITY
 BARO_ZERO_SAMPLES = 25
 ALIGN_TIME_US = 2_000_000
 ORIGIN_SETTLE_US = 2_000_000

@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from quadsitl.atmosphere import STANDARD_GRAVITY
 from quadsitl.rotations import quat_to_dcm
 from sitl import electrics
 from sitl.airframe import Airframe, load_airframe
@@ -353,7 +354,7 @@ def conservation_hover() -> tuple[list[Row], Trace]:
         Row("conservation_hover", "default airframe: hover duty (for the record)", duty, duty, 1.0),
     ]
     plant = _airborne(load_airframe("hossain2010"))
-    plant.set_thrust(np.full(4, 0.5 * 9.80665 / 4))
+    plant.set_thrust(np.full(4, 0.5 * STANDARD_GRAVITY / 4))
     plant.step(2000)
     rows.append(Row("conservation_hover", "hossain2010: T = m·g/4 per rotor, drift after 2 s (m)", 0.0,
                     float(np.linalg.norm(plant.position_ned - (0, 0, -100))), 1e-9))

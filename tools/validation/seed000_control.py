@@ -20,8 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.control.pid import Pid
+from quadsitl.atmosphere import STANDARD_GRAVITY
 
-G = 9.80665
+G = STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)
