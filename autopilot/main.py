@@ -26,6 +26,7 @@ from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
 MAX_FRAME_LEAP_US = 5_000_000  # a sensor frame this far ahead of the last is refused (a stranger's, or garbage)
 KEEP_ALIVE_S = 0.25  # wall time between looks at the links while the simulator is silent
+HELLO_S = 0.05  # between hellos until the frames flow (a hello sent before the plant has bound its socket is lost)
 CPU_SAMPLE_FRAMES = 64  # frames between reads of the process CPU time for --stats (it misses at most this many)
 
 
@@ -296,10 +297,13 @@ class Autopilot:
         spin = Spin()  # the next frame follows our answer within microseconds in lockstep
         while True:
             now = time.monotonic()
-            if self.last_us is None and now >= hello_at:
-                self._hello()
-                hello_at = now + 0.25
-            ready = poller.poll(0) if spin.wait(poller.poll, KEEP_ALIVE_S) else poller.poll(KEEP_ALIVE_S * 1e3)
+            timeout = KEEP_ALIVE_S
+            if self.last_us is None:
+                if now >= hello_at:
+                    self._hello()
+                    hello_at = now + HELLO_S
+                timeout = min(timeout, hello_at - now)
+            ready = poller.poll(0) if spin.wait(poller.poll, timeout) else poller.poll(timeout * 1e3)
             if any(fd == hil_fd for fd, _ in ready):
                 self.take_frames()
             now = time.monotonic()

@@ -27,7 +27,9 @@ COMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand; only `command`'s module is imported for its options (the others' help lines
+    need none). Importing them all cost every command ~0.4 s: the autopilot's and the plant's import numba."""
     parser = OneLineParser(prog="quadsitl", description="MAVLink software-in-the-loop quadrotor simulator")
     from quadsitl import __version__
 
@@ -35,13 +37,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        import_module(module).add_arguments(p)
+        if name == command:
+            import_module(module).add_arguments(p)
         p.set_defaults(_module=module)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    command = next((a for a in argv if not a.startswith("-")), None)  # the first word that is not an option
+    args = build_parser(command).parse_args(argv)
     return run_command(f"quadsitl {args.command}", import_module(args._module).run, args)
 
 
