@@ -18,7 +18,7 @@ import select
 import sys
 import time
 
-from autopilot.commander import Output
+from autopilot.commander import MOTORS_OFF, Output
 from quadsitl import options
 from quadsitl.mavlink import Spin
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
@@ -111,6 +111,7 @@ class Autopilot:
         self.controller = FlightController(self.params, self.n)
         self.commander = Commander(self.params, self.controller, self.estimator, on_event=self._print_event)
         self.failsafes = Failsafes(self)
+        self.demand = MOTORS_OFF  # what the motors do in the next frame (the commander's, after each answer)
         self.last_us: int | None = None
         self.last_answer: bytes | None = None
         self.last_frame_wall = None
@@ -231,9 +232,7 @@ class Autopilot:
             self.first_frame_cpu = self.last_frame_cpu = time.process_time()
         self.last_us = t
         self.estimator.on_sensor(msg)
-        if self.script is not None:
-            self.script.update(self.commander, t)
-        demand = self.commander.update(t)
+        demand = self.demand
         if demand.output is Output.FLY:
             motors = self.controller.update(self.estimator.estimate, demand.setpoint, dt)
         elif demand.output is Output.IDLE:
@@ -247,6 +246,11 @@ class Autopilot:
         if self.gcs is not None:
             self.gcs.service(t)  # bounded: a flood on the ground links cannot hold up the next frame
             self.gcs.send_due()
+        # The flight logic, after the answer, for the next frame: as PX4's commander and flight tasks run beside its
+        # rate loop, which flies the newest setpoint. What the failsafes and the ground asked in this frame is in it.
+        if self.script is not None:
+            self.script.update(self.commander, t)
+        self.demand = self.commander.update(t)
         for hook in self.frame_hooks:
             hook(self, t)
         if self._restart:
