@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from tools.launch import free_udp_port
 from sitl.airframe import load_airframe
-from tools.vehicle_params import params_text
+from tools.vehicle_params import KEY_PREFIX, params_text
 from tools.simulation import Simulation
 
 pytestmark = pytest.mark.stack
@@ -228,8 +228,10 @@ def test_metadata_record(flight):
         with open(path, "rb") as f:
             meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}["quadsitl"]
         # the plant's log keeps its airframe; the autopilot's, the parameter file it knew the vehicle by
-        vehicle = airframe.text if process == "plant" else params_text(airframe)
-        assert meta["process"] == process and meta["airframe_toml"] == vehicle and meta["airframe_name"] == "default"
+        vehicle, kept = airframe.text if process == "plant" else params_text(airframe), meta["airframe_toml"]
+        if process == "autopilot":  # the file as up wrote it: the derived parameters and the key it is reused by
+            kept = "".join(line for line in kept.splitlines(keepends=True) if not line.startswith(KEY_PREFIX))
+        assert meta["process"] == process and kept == vehicle and meta["airframe_name"] == "default"
         assert "quadsitl" in json.loads(meta["command_line"])[0] or json.loads(meta["command_line"])
         assert meta["quadsitl_version"]
     with open(flight["autopilot"], "rb") as f:
