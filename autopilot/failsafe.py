@@ -22,6 +22,8 @@ M = mavlink
 STICK_LOSS_S = 1.0
 CHECK_PERIOD_US = 10_000  # 100 Hz of sim time, as PX4's commander checks (COMMANDER_MONITORING_INTERVAL)
 FENCE_CLEAR_US = 1_000_000  # a geofence breach ends after this long back inside (sim time)
+FENCE_CLEAR_M = 2.0  # ... and this far inside: a vehicle holding where its breach began (RTL climbs there) hovers on
+#                      the fence line, and a wobble across it after a second is no new breach
 
 
 class Action(enum.IntEnum):
@@ -127,7 +129,7 @@ class Failsafes:
             if Failsafe.BATTERY_CRITICAL not in self.active:
                 self._check(Failsafe.BATTERY_LOW, battery.remaining < p["BAT_LOW_THR"],
                             Action(int(p["COM_LOW_BAT_ACT"])), lambda: f" ({battery.remaining:.0%})")
-        breach = self._fence_breach()
+        breach = self._fence_breach(FENCE_CLEAR_M if Failsafe.GEOFENCE in self.active else 0.0)
         self.fence_breached = breach is not None
         self._check(Failsafe.GEOFENCE, breach is not None, Action(int(p["GF_ACTION"])), lambda: f": {breach}",
                     settle_us=FENCE_CLEAR_US)
@@ -193,15 +195,17 @@ class Failsafes:
             self._fence_local = (circles, polygons)
         return self._fence_local
 
-    def _fence_breach(self) -> str | None:
+    def _fence_breach(self, margin: float = 0.0) -> str | None:
+        """Why the estimate is outside the fence, or None; with a margin (m), against the fence drawn that much
+        tighter (when a breach may end)."""
         c, p = self.c, self.ap.params
         est = c.est
         home = c.home
         if home is not None:
             horizontal = math.hypot(est.position[0] - home[0], est.position[1] - home[1])
-            if p["GF_MAX_HOR_DIST"] > 0 and horizontal > p["GF_MAX_HOR_DIST"]:
+            if p["GF_MAX_HOR_DIST"] > 0 and horizontal > p["GF_MAX_HOR_DIST"] - margin:
                 return f"{horizontal:.0f} m from home, limit {p['GF_MAX_HOR_DIST']:g} m"
-            if p["GF_MAX_VER_DIST"] > 0 and c.height_above_home() > p["GF_MAX_VER_DIST"]:
+            if p["GF_MAX_VER_DIST"] > 0 and c.height_above_home() > p["GF_MAX_VER_DIST"] - margin:
                 return f"{c.height_above_home():.0f} m above home, limit {p['GF_MAX_VER_DIST']:g} m"
         if not self.fence_items:
             return None
@@ -211,15 +215,15 @@ class Failsafes:
         circles, polygons = fence
         n, e = est.position[0], est.position[1]
         inclusions = [inside for inside in
-                      [math.hypot(n - cn, e - ce) <= r for cn, ce, r, inc in circles if inc]
-                      + [_inside(n, e, poly) for poly, inc in polygons if inc]]
+                      [math.hypot(n - cn, e - ce) <= r - margin for cn, ce, r, inc in circles if inc]
+                      + [_inside(n, e, poly) and _edge_distance(n, e, poly) >= margin for poly, inc in polygons if inc]]
         if inclusions and not any(inclusions):
             return "outside the inclusion fence"
         for cn, ce, r, inc in circles:
-            if not inc and math.hypot(n - cn, e - ce) < r:
+            if not inc and math.hypot(n - cn, e - ce) < r + margin:
                 return "inside an exclusion circle"
         for poly, inc in polygons:
-            if not inc and _inside(n, e, poly):
+            if not inc and (_inside(n, e, poly) or margin and _edge_distance(n, e, poly) < margin):
                 return "inside an exclusion polygon"
         return None
 
@@ -235,3 +239,14 @@ def _inside(n: float, e: float, polygon: list[tuple[float, float]]) -> bool:
             inside = not inside
         j = i
     return inside
+
+
+def _edge_distance(n: float, e: float, polygon: list[tuple[float, float]]) -> float:
+    """The distance from a point to a polygon's nearest edge, in local north/east metres."""
+    best = math.inf
+    for (n0, e0), (n1, e1) in zip(polygon, polygon[1:] + polygon[:1]):
+        dn, de = n1 - n0, e1 - e0
+        length2 = dn * dn + de * de
+        k = 0.0 if length2 == 0 else max(0.0, min(1.0, ((n - n0) * dn + (e - e0) * de) / length2))
+        best = min(best, math.hypot(n - (n0 + k * dn), e - (e0 + k * de)))
+    return best

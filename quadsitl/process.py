@@ -95,8 +95,18 @@ def run_command(prog: str, run: Callable[[argparse.Namespace], int | None], args
         return 141  # what a shell shows for a process stopped by SIGPIPE
 
 
+def whole_lines() -> None:
+    """Standard output and error written a line at a time, each line in one write: processes that share a terminal
+    or a pipe (up's children) then never cut into each other's lines. Unbuffered (PYTHONUNBUFFERED, -u), print()
+    writes its text and its newline separately, and another process's line could land between them."""
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(line_buffering=True, write_through=False)
+
+
 def module_main(prog: str, module: ModuleType, argv: list[str] | None = None) -> int:
     """`python -m PACKAGE`: one process's own command line (module.add_arguments, module.run)."""
+    whole_lines()
     parser = OneLineParser(prog=prog, description=(module.__doc__ or "").splitlines()[0])
     module.add_arguments(parser)
     return run_command(prog, module.run, parser.parse_args(argv))

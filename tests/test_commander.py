@@ -64,3 +64,41 @@ def test_rtl_goes_to_the_nearest_of_home_and_the_rally_points(commander):
     n, e, d = commander.return_point((50.0, 0.0, -10.0))
     assert (n, e) == pytest.approx((60.0, 5.0), abs=0.05) and d == commander.home[2]  # at home's ground height
     assert commander.return_point((-5.0, 0.0, -10.0)) == commander.home  # home is nearer
+
+
+def test_a_fence_breach_ends_only_well_inside_and_then_for_a_second(commander):
+    """A vehicle that holds where its breach began (RTL climbs there first) hovers on the fence line: wobbling across
+    it is the same breach. It ends FENCE_CLEAR_M inside for FENCE_CLEAR_US, said once; a later crossing is new."""
+    from types import SimpleNamespace
+
+    from autopilot.failsafe import CHECK_PERIOD_US, FENCE_CLEAR_M, FENCE_CLEAR_US, Failsafes
+
+    said = []
+    commander.on_event = lambda event: said.append(event.text)
+    commander.params.set("GF_MAX_HOR_DIST", 30.0)
+    commander.params.set("GF_ACTION", 2)  # return
+    failsafes = Failsafes(SimpleNamespace(commander=commander, params=commander.params, gcs=None))
+    commander.update(0)
+    assert commander.arm().ok
+    commander.landed = LandedState.IN_AIR
+    t = 0
+
+    def fly(north_m: float, seconds: float) -> None:
+        nonlocal t
+        commander.est.position = [north_m, 0.0, -10.0]
+        for _ in range(int(seconds * 1e6 / CHECK_PERIOD_US)):
+            t += CHECK_PERIOD_US
+            failsafes.update(t)
+
+    fly(29.0, 1.0)
+    assert not failsafes.active
+    fly(30.5, 0.1)
+    assert commander.mode == Mode.RTL and failsafes.fence_breached
+    fly(30.0 - FENCE_CLEAR_M / 2, 3 * FENCE_CLEAR_US / 1e6)  # inside, but on the line
+    assert failsafes.fence_breached and not any("back inside" in text for text in said)
+    fly(30.05, 0.05)  # a wobble out: no new breach
+    fly(30.0 - 2 * FENCE_CLEAR_M, FENCE_CLEAR_US / 1e6 + 0.05)
+    assert not failsafes.fence_breached
+    assert sum("Geofence breached" in text for text in said) == 1 and said.count("Geofence: back inside") == 1
+    fly(31.0, 0.05)
+    assert sum("Geofence breached" in text for text in said) == 2  # out again after the end: a new breach

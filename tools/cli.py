@@ -10,7 +10,7 @@ import argparse
 import sys
 from importlib import import_module
 
-from quadsitl.process import OneLineParser, run_command
+from quadsitl.process import OneLineParser, run_command, whole_lines
 
 # subcommand → (module, help); each module has add_arguments(parser) and run(args) -> int
 COMMANDS = {
@@ -44,6 +44,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    whole_lines()
     argv = sys.argv[1:] if argv is None else argv
     command = next((a for a in argv if not a.startswith("-")), None)  # the first word that is not an option
     args = build_parser(command).parse_args(argv)
