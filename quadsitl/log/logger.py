@@ -3,8 +3,10 @@ quadsitl/log/pipe.py), builds the protobuf messages, writes the MCAP file (quads
 rerun view (quadsitl/log/view.py).
 
 It runs beside the process that started it, on the other core: the frame loop there only hands bytes over. MAVLink
-frames are decoded with quadsitl.mavlink_fast's structs (the 250 Hz simulator messages, and the busiest telemetry) or
-pymavlink (everything else); our records are built from the fixed layouts the recorders declared. The file is
+frames are decoded with the message's struct (quadsitl.mavlink_fast.MessageCodec: every message without text fields)
+or pymavlink (text fields, MAVLink 1); our records are built from the fixed layouts the recorders declared. Each
+message kind is one protobuf object filled again for every record, and goes to mcap's Writer as it comes: at
+~1,500 messages per simulated second, what the logger does per message is what logging costs. The file is
 finished when the pipe ends (the parent closed it, exited or was killed), and on SIGTERM once what is in the pipe has
 been read; SIGINT and SIGHUP are ignored (a terminal's Ctrl-C reaches the whole process group: the parent decides).
 """
@@ -18,6 +20,7 @@ import struct
 import sys
 import time
 from importlib import import_module
+from operator import itemgetter
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -42,58 +45,111 @@ def message_class(schema: str):
 
 
 # --- our records: messages from a record of doubles ----------------------------------------------------------
-def _convert(field) -> Callable:
-    """How a double becomes this field's value."""
+# Each message kind is one protobuf object, made once and filled again for every record (setting a field costs a
+# tenth of what building a message from keyword arguments does); every field of the spec is set each time, the
+# others never, so what it serializes to is what a new message would.
+def _convert(field) -> Callable | None:
+    """How a double becomes this field's value: None for a double or float field (as it is)."""
     f = field
     if f.type == f.TYPE_BOOL:
         return bool
     if f.type in (f.TYPE_DOUBLE, f.TYPE_FLOAT):
-        return float
+        return None
     return int
 
 
-def _value(field, spec) -> Callable[[tuple, int], object]:
-    """value(v, t) of one field from its spec (see LogPipe.doubles_record): v the record's doubles, t its time."""
-    if isinstance(spec, str):
-        if spec != "@t":
-            return lambda v, t: spec
-        if field.message_type is not None and field.message_type.full_name == TIMESTAMP:
-            return lambda v, t: {"seconds": t // 1_000_000, "nanos": t % 1_000_000 * 1000}
-        return lambda v, t: t
-    if isinstance(spec, int):
-        convert = _convert(field)
-        return lambda v, t: convert(v[spec])
-    if isinstance(spec, list) and spec and isinstance(spec[0], dict):
-        items = [_message(field.message_type, s) for s in spec]
-        return lambda v, t: [item(v, t) for item in items]
-    if isinstance(spec, list):
-        convert = _convert(field)
-        if convert is float and spec and spec == list(range(spec[0], spec[0] + len(spec))):
-            part = slice(spec[0], spec[0] + len(spec))  # a run of doubles: a slice of the record
-            return lambda v, t: v[part]
-        return lambda v, t: [convert(v[i]) for i in spec]
-    if isinstance(spec, dict) and "@" in spec:
-        index, scale = spec["@"], float(spec.get("scale", 1.0))
-        return lambda v, t: v[index] * scale
-    if isinstance(spec, dict):
-        return _message(field.message_type, spec)
-    raise ValueError(f"field {field.full_name}: cannot take {spec!r}")
+def _is_run(indices: list) -> bool:
+    return bool(indices) and all(isinstance(i, int) for i in indices) and \
+        indices == list(range(indices[0], indices[0] + len(indices)))
 
 
-def _message(descriptor, spec: dict) -> Callable[[tuple, int], dict]:
-    """kwargs(v, t): the constructor arguments of a message (descriptor) from a fields spec."""
+Fill = Callable[[object, tuple, int], None]  # fill(message, v, t): v the record's doubles, t its time (µs)
+
+
+def _filler(descriptor, spec: dict) -> tuple[Callable[[object], None], Fill]:
+    """(prepare, fill) for a message (descriptor) from a fields spec (LogPipe.doubles_record): prepare(message) once
+    sets what never changes (constants, the items of a repeated message), fill(message, v, t) the rest."""
     fields = descriptor.fields_by_name
     unknown = sorted(set(spec) - set(fields))
     if unknown:
         raise ValueError(f"{descriptor.full_name} has no field {unknown[0]!r}")
-    values = [(name, _value(fields[name], s)) for name, s in spec.items()]
-    return lambda v, t: {name: value(v, t) for name, value in values}
+    constants: list[tuple[str, str]] = []
+    scalars: list[tuple[str, int, Callable | None]] = []  # a double of the record, converted if not a double
+    runs: list[tuple[str, slice]] = []  # a run of doubles: a slice of the record
+    lists: list[tuple[str, list[int], Callable]] = []  # any other list of doubles
+    scaled: list[tuple[str, int, float]] = []
+    times: list[str] = []  # the record's time in µs
+    stamps: list[str] = []  # the record's time as a google.protobuf.Timestamp
+    nested: list[tuple[str, Callable, Fill]] = []
+    repeated: list[tuple[str, list[tuple[Callable, Fill]]]] = []
+    for name, s in spec.items():
+        field = fields[name]
+        convert = _convert(field)
+        if isinstance(s, str):
+            if s != "@t":
+                constants.append((name, s))
+            elif field.message_type is not None and field.message_type.full_name == TIMESTAMP:
+                stamps.append(name)
+            else:
+                times.append(name)
+        elif isinstance(s, int):
+            scalars.append((name, s, convert))
+        elif isinstance(s, list) and s and isinstance(s[0], dict):
+            repeated.append((name, [_filler(field.message_type, item) for item in s]))
+        elif isinstance(s, list) and convert is None and _is_run(s):
+            runs.append((name, slice(s[0], s[0] + len(s))))
+        elif isinstance(s, list):
+            lists.append((name, s, convert or float))
+        elif isinstance(s, dict) and "@" in s:
+            scaled.append((name, s["@"], float(s.get("scale", 1.0))))
+        elif isinstance(s, dict):
+            nested.append((name, *_filler(field.message_type, s)))
+        else:
+            raise ValueError(f"field {field.full_name}: cannot take {s!r}")
+
+    def prepare(m) -> None:
+        for name, value in constants:
+            setattr(m, name, value)
+        for name, prepare_sub, _ in nested:
+            prepare_sub(getattr(m, name))
+        for name, items in repeated:
+            for prepare_item, _ in items:
+                prepare_item(getattr(m, name).add())
+
+    def fill(m, v: tuple, t: int) -> None:
+        for name in times:
+            setattr(m, name, t)
+        for name, i, convert in scalars:
+            setattr(m, name, v[i] if convert is None else convert(v[i]))
+        for name, part in runs:
+            getattr(m, name)[:] = v[part]
+        for name, indices, convert in lists:
+            getattr(m, name)[:] = [convert(v[i]) for i in indices]
+        for name, i, scale in scaled:
+            setattr(m, name, v[i] * scale)
+        for name in stamps:
+            stamp = getattr(m, name)
+            stamp.seconds, stamp.nanos = t // 1_000_000, t % 1_000_000 * 1000
+        for name, _, fill_sub in nested:
+            fill_sub(getattr(m, name), v, t)
+        for name, items in repeated:
+            for item, (_, fill_item) in zip(getattr(m, name), items):
+                fill_item(item, v, t)
+    return prepare, fill
 
 
 # --- MAVLink records -------------------------------------------------------------------------------------------
 def _text(value) -> str:
     """A char[] field as the record's string: pymavlink gives bytes or str (latin-1 keeps every byte)."""
     return value if isinstance(value, str) else bytes(value).decode("latin-1")
+
+
+def _codec(cls) -> mavlink_fast.MessageCodec | None:
+    """The struct codec of a message without text fields (those go through pymavlink)."""
+    try:
+        return mavlink_fast.MessageCodec(cls)
+    except ValueError:
+        return None
 
 
 class MavlinkRecords:
@@ -119,20 +175,35 @@ class MavlinkRecords:
             if cls is None:
                 return None
             pb = schemas().mavlink_class(cls)
-            codec = mavlink_fast.BY_ID.get(msgid)
+            codec = mavlink_fast.BY_ID.get(msgid) or _codec(cls)
             entry = self._builders[msgid] = (cls, pb, self._fast(codec, pb) if codec else self._decoded(cls, pb))
         return entry
 
     def _fast(self, codec, pb) -> Callable[[bytes], object]:
-        """From a MAVLink 2 frame's own payload with the message's struct (quadsitl.mavlink_fast); a MAVLink 1 frame
-        through pymavlink."""
-        names, args, slow = codec.cls.fieldnames, codec.arg_getter, self._decoded(codec.cls, pb)
+        """From a MAVLink 2 frame's own payload with the message's struct (quadsitl.mavlink_fast.MessageCodec), into
+        one protobuf message filled again for every frame (setting a field costs a tenth of what building a message
+        from keyword arguments does; every field is set each time); a MAVLink 1 frame through pymavlink."""
+        cls, payload_values, slow = codec.cls, codec.payload_values, self._decoded(codec.cls, pb)
+        slots, start = {}, 0  # field → its place among the struct's values (wire order; an array takes a slice)
+        for name, n in zip(cls.ordered_fieldnames, cls.array_lengths):
+            slots[name] = slice(start, start + n) if n else start
+            start += n or 1
+        scalars = [name for name in cls.fieldnames if not isinstance(slots[name], slice)]
+        arrays = [(name, slots[name]) for name in cls.fieldnames if isinstance(slots[name], slice)]
+        pick = itemgetter(*(slots[name] for name in scalars)) if len(scalars) > 1 else \
+            (lambda values: (values[slots[scalars[0]]],)) if scalars else (lambda values: ())
+        msg = pb()
 
         def build(raw: bytes):
             if raw[0] != mavlink_fast.MAGIC_V2:
                 return slow(raw)
-            return pb(raw_frame=raw, src_system=raw[5], src_component=raw[6], packet_seq=raw[4],
-                      **dict(zip(names, args(codec.payload_values(raw)))))
+            values = payload_values(raw)
+            msg.raw_frame, msg.src_system, msg.src_component, msg.packet_seq = raw, raw[5], raw[6], raw[4]
+            for name, value in zip(scalars, pick(values)):
+                setattr(msg, name, value)
+            for name, part in arrays:
+                getattr(msg, name)[:] = values[part]
+            return msg
         return build
 
     def _decoded(self, cls, pb) -> Callable[[bytes], object]:
@@ -235,18 +306,22 @@ class Logger:
             topic, viewed = m["topic"], self._viewed(m["topic"])
             cid = log.channel(topic, cls) if log else None
             if cid is not None or viewed:
-                outputs.append((m.get("when", 0), cid, topic, viewed, cls, _message(cls.DESCRIPTOR, m["fields"])))
+                prepare, fill = _filler(cls.DESCRIPTOR, m["fields"])
+                msg = cls()
+                prepare(msg)
+                outputs.append((m.get("when", 0), cid, topic, viewed, msg, fill))
+        write = log.write if log else None
 
         def handle(t: int, data: bytes) -> None:
             v = unpack(data)
             bits = int(v[flags]) if flags is not None else 0
-            for when, cid, topic, viewed, cls, kwargs in outputs:
+            for when, cid, topic, viewed, msg, fill in outputs:
                 if when and not bits & when:
                     continue
-                msg = cls(**kwargs(v, t))
+                fill(msg, v, t)
                 if cid is not None:
-                    log.write(cid, t, msg.SerializeToString())
-                if viewed:
+                    write(cid, t, msg.SerializeToString())
+                if viewed:  # the view takes the values out at once (the message is filled again next record)
                     self.view.add(topic, t, msg)
         return handle
 
@@ -272,22 +347,22 @@ class Logger:
         return handle
 
     # --- records ------------------------------------------------------------------------------------------------
-    def feed(self, buf: bytearray) -> int:
+    def feed(self, buf: bytes | bytearray) -> int:
         """Handle every whole record in buf; returns how many bytes that was."""
         pos, end, size = 0, len(buf), HEADER.size
         unpack, handlers = HEADER.unpack_from, self.handlers
-        latest = self.latest_us
+        latest, records = self.latest_us, 0
         while end - pos >= size:
             length, kind, t = unpack(buf, pos)
             start = pos + size
             if end - start < length:
                 break
-            data = bytes(buf[start:start + length])
             pos = start + length
+            data = bytes(buf[start:pos])  # one copy from bytes (run() reads into bytes), two from a bytearray
             if kind == DECLARE:
                 self.declare(data)
                 continue
-            self.records += 1
+            records += 1
             if t > latest:
                 latest = t
             try:
@@ -296,6 +371,7 @@ class Logger:
                 self.undecodable += 1
                 self.say_once(f"bad{kind}", f"a record it cannot use ({type(exc).__name__}: {exc}); counted in the "
                                             "log's quadsitl_log metadata")
+        self.records += records
         self.latest_us = latest
         self.unflushed = True
         if latest >= self.flush_due_us:
@@ -328,7 +404,7 @@ class Logger:
         terminated = []
         signal.signal(signal.SIGTERM, lambda signum, frame: terminated.append(signum))
         os.set_blocking(fd, False)
-        buf = bytearray()
+        buf = b""  # what is left of the last read: a record cut by the read's end
         quiet_since = None
         while True:
             try:
@@ -338,8 +414,8 @@ class Logger:
             if data == b"":
                 break  # the parent closed the pipe, exited or was killed
             if data:
-                buf += data
-                del buf[:self.feed(buf)]
+                buf = buf + data if buf else data
+                buf = buf[self.feed(buf):]
                 quiet_since = None
             elif terminated:
                 now = time.monotonic()

@@ -9,12 +9,14 @@ summary and the indexes. Schemas are the protobuf message classes' own FileDescr
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Iterator
 
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -57,7 +59,8 @@ class FlightLog:
         self.writer.start(profile=PROFILE, library=f"quadsitl {__version__}")
         self.writer.add_metadata("quadsitl", metadata)
         self._schema_ids: dict[str, int] = {}
-        self.counts: dict[int, int] = {}  # channel id → messages written (each message's sequence number)
+        self._sequences: dict[int, Iterator[int]] = {}  # channel id → the sequence numbers of its messages, from 1
+        self._add = self.writer.add_message
         self.closed = False
         self.writer.flush()
 
@@ -68,14 +71,13 @@ class FlightLog:
         if sid is None:
             sid = self._schema_ids[name] = register_schema(self.writer, message_class)
         cid = self.writer.register_channel(topic, "protobuf", sid, metadata or {})
-        self.counts[cid] = 0
+        self._sequences[cid] = itertools.count(1)
         return cid
 
     def write(self, channel_id: int, t_us: int, data: bytes) -> None:
         """One message at simulation time t_us (the MCAP log and publish time, ns)."""
         t_ns = t_us * 1000
-        n = self.counts[channel_id] = self.counts[channel_id] + 1
-        self.writer.add_message(channel_id, t_ns, data, t_ns, n)
+        self._add(channel_id, t_ns, data, t_ns, next(self._sequences[channel_id]))
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
