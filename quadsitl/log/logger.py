@@ -13,8 +13,10 @@ been read; SIGINT and SIGHUP are ignored (a terminal's Ctrl-C reaches the whole 
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import select
 import signal
 import struct
 import sys
@@ -31,7 +33,11 @@ from quadsitl.log.schema import mavlink_fields, schemas
 from quadsitl.log.writer import FLUSH_SIM_S, FLUSH_WALL_S, FlightLog
 
 READ_BYTES = 1 << 20
-POLL_S = 0.02  # between reads of the pipe (it holds seconds of records)
+POLL_S = 0.02  # the shortest pause between reads of the pipe
+POLL_MAX_S = 0.25  # the longest (a live view: POLL_VIEW_S)
+POLL_VIEW_S = 0.05
+POLL_FILL = 0.5  # a pause lasts until the pipe is expected to be this full, at the rate of the last reads
+F_GETPIPE_SZ = getattr(fcntl, "F_GETPIPE_SZ", 1032)
 DRAIN_QUIET_S = 0.5  # after SIGTERM: the pipe silent this long is its end
 TIMESTAMP = "google.protobuf.Timestamp"
 
@@ -399,13 +405,25 @@ class Logger:
     def run(self, fd: int = 0) -> None:
         """Read the stream to its end (or, after SIGTERM, until it is quiet), then finish.
 
-        The pipe is read every POLL_S, not waited on: a reader blocked on a pipe is woken by every write, which costs
-        the writer (the frame loop) a wake-up per frame and the machine a context switch; the pipe holds seconds."""
+        The pipe is read in pauses, not waited on: a reader blocked on a pipe is woken by every write, which costs
+        the writer (the frame loop) a wake-up per frame and the machine a context switch. A pause lasts until the pipe
+        is about POLL_FILL full at the rate the last reads found (POLL_S to POLL_MAX_S): a lockstep run at ×25 is
+        read every ~0.15 s in batches of thousands of records, which costs the lockstep pair less than a read every
+        20 ms did (in time-sliced pairs, `quadsitl bench stack`'s way: a logging cost of 31 % against 38 %). The
+        pause ends at once when the writer closes the pipe (POLLHUP), so the file is finished as soon as the stream
+        ends."""
         terminated = []
         signal.signal(signal.SIGTERM, lambda signum, frame: terminated.append(signum))
         os.set_blocking(fd, False)
+        try:
+            capacity = fcntl.fcntl(fd, F_GETPIPE_SZ)
+        except OSError:  # not a pipe (a file, in tests)
+            capacity = 1 << 16
+        hangup = select.poll()
+        hangup.register(fd, 0)  # no events asked for: only POLLHUP (the writer has gone) ends a pause early
         buf = b""  # what is left of the last read: a record cut by the read's end
         quiet_since = None
+        emptied, arrived = time.monotonic(), 0  # when the pipe was last read empty; bytes read since
         while True:
             try:
                 data = os.read(fd, READ_BYTES)
@@ -414,6 +432,7 @@ class Logger:
             if data == b"":
                 break  # the parent closed the pipe, exited or was killed
             if data:
+                arrived += len(data)
                 buf = buf + data if buf else data
                 buf = buf[self.feed(buf):]
                 quiet_since = None
@@ -425,7 +444,12 @@ class Logger:
             if time.monotonic() >= self.flush_wall_at:
                 self.flush()
             if not data or len(data) < READ_BYTES // 4:
-                time.sleep(POLL_S)
+                now = time.monotonic()
+                rate = arrived / max(now - emptied, 1e-3)  # bytes per second into the pipe, lately
+                longest = POLL_VIEW_S if self.view is not None else POLL_MAX_S
+                pause = min(max(POLL_FILL * capacity / rate if rate > 0 else longest, POLL_S), longest)
+                emptied, arrived = now, 0
+                hangup.poll(POLL_S * 1000 if terminated else pause * 1000)
         self.finish(len(buf))
 
 

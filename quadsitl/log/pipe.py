@@ -4,9 +4,9 @@ A process that logs starts `python -m quadsitl.log.logger` (quadsitl/log/logger.
 its standard input, and hands it every record as bytes: what a record is, and how the logger turns it into protobuf
 messages, is declared once before the frames (`LogPipe.bytes_channel`, `doubles_record`, `mavlink_link`); then a
 frame only appends `HEADER` + payload to a list, and at its end `send()` hands the list over, every WRITE_FRAMES
-frames, in one non-blocking `os.write` (a system call costs ~6 µs on a virtual machine; the logger reads the pipe every
-20 ms rather than waiting on it, so that a write wakes nobody). Decoding, encoding, compression and writing happen in
-the logger, on the other core.
+frames, in one non-blocking `os.write` (a system call costs ~6 µs on a virtual machine; the logger reads the pipe in
+pauses of 20–250 ms, as long as the pipe takes to fill by half, rather than waiting on it, so that a write wakes
+nobody). Decoding, encoding, compression and writing happen in the logger, on the other core.
 
 The stream: records of `HEADER` (payload length, kind, simulation time µs) and the payload. Kind 0 is a declaration
 (JSON): the first one starts the log (`start`: file descriptor, metadata, live view), the others declare the kinds
