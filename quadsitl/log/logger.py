@@ -357,7 +357,7 @@ class Logger:
         """Handle every whole record in buf; returns how many bytes that was."""
         pos, end, size = 0, len(buf), HEADER.size
         unpack, handlers = HEADER.unpack_from, self.handlers
-        latest, records = self.latest_us, 0
+        latest, records, due = self.latest_us, 0, self.flush_due_us
         while end - pos >= size:
             length, kind, t = unpack(buf, pos)
             start = pos + size
@@ -371,6 +371,10 @@ class Logger:
             records += 1
             if t > latest:
                 latest = t
+                if latest >= due:  # a chunk every FLUSH_SIM_S, however much one read brought
+                    self.latest_us, self.unflushed = latest, True
+                    self.flush()
+                    due = self.flush_due_us
             try:
                 handlers[kind](t, data)
             except Exception as exc:  # one bad record costs that record
@@ -380,8 +384,6 @@ class Logger:
         self.records += records
         self.latest_us = latest
         self.unflushed = True
-        if latest >= self.flush_due_us:
-            self.flush()
         return pos
 
     def flush(self) -> None:
