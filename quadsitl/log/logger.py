@@ -52,7 +52,7 @@ def message_class(schema: str):
 
 # --- our records: messages from a record of doubles ----------------------------------------------------------
 # Each message kind is one protobuf object, made once and filled again for every record (setting a field costs a
-# tenth of what building a message from keyword arguments does); every field of the spec is set each time, the
+# fraction of what building a message from keyword arguments does); every field of the spec is set each time, the
 # others never, so what it serializes to is what a new message would.
 def _convert(field) -> Callable | None:
     """How a double becomes this field's value: None for a double or float field (as it is)."""
@@ -69,79 +69,76 @@ def _is_run(indices: list) -> bool:
         indices == list(range(indices[0], indices[0] + len(indices)))
 
 
-Fill = Callable[[object, tuple, int], None]  # fill(message, v, t): v the record's doubles, t its time (µs)
+class _Filled:
+    """A message (descriptor) kept for a fields spec (LogPipe.doubles_record) and filled again for every record:
+    fill(v, t), v the record's doubles, t its time (µs). What never changes (constants, the items of a repeated
+    message) is set once; every other field, at any depth, is one entry of a flat list naming the object it is set on
+    (the message or one of its sub-messages, which stay the same objects), so a record costs one short loop per kind
+    of field, not a walk of the spec."""
 
+    def __init__(self, cls, spec: dict):
+        self.message = cls()
+        self.scalars: list[tuple[object, str, int]] = []  # a double of the record, as it is
+        self.converted: list[tuple[object, str, int, Callable]] = []  # to an integer or a boolean
+        self.runs: list[tuple[object, slice]] = []  # (repeated field, slice): a run of doubles
+        self.lists: list[tuple[object, list[int], Callable]] = []  # (repeated field, indices, convert): any other
+        self.scaled: list[tuple[object, str, int, float]] = []
+        self.times: list[tuple[object, str]] = []  # the record's time in µs
+        self.stamps: list[object] = []  # google.protobuf.Timestamp sub-messages: the record's time
+        self._add(self.message, spec)
 
-def _filler(descriptor, spec: dict) -> tuple[Callable[[object], None], Fill]:
-    """(prepare, fill) for a message (descriptor) from a fields spec (LogPipe.doubles_record): prepare(message) once
-    sets what never changes (constants, the items of a repeated message), fill(message, v, t) the rest."""
-    fields = descriptor.fields_by_name
-    unknown = sorted(set(spec) - set(fields))
-    if unknown:
-        raise ValueError(f"{descriptor.full_name} has no field {unknown[0]!r}")
-    constants: list[tuple[str, str]] = []
-    scalars: list[tuple[str, int, Callable | None]] = []  # a double of the record, converted if not a double
-    runs: list[tuple[str, slice]] = []  # a run of doubles: a slice of the record
-    lists: list[tuple[str, list[int], Callable]] = []  # any other list of doubles
-    scaled: list[tuple[str, int, float]] = []
-    times: list[str] = []  # the record's time in µs
-    stamps: list[str] = []  # the record's time as a google.protobuf.Timestamp
-    nested: list[tuple[str, Callable, Fill]] = []
-    repeated: list[tuple[str, list[tuple[Callable, Fill]]]] = []
-    for name, s in spec.items():
-        field = fields[name]
-        convert = _convert(field)
-        if isinstance(s, str):
-            if s != "@t":
-                constants.append((name, s))
-            elif field.message_type is not None and field.message_type.full_name == TIMESTAMP:
-                stamps.append(name)
+    def _add(self, m, spec: dict) -> None:
+        fields = m.DESCRIPTOR.fields_by_name
+        unknown = sorted(set(spec) - set(fields))
+        if unknown:
+            raise ValueError(f"{m.DESCRIPTOR.full_name} has no field {unknown[0]!r}")
+        for name, s in spec.items():
+            field = fields[name]
+            convert = _convert(field)
+            if isinstance(s, str):
+                if s != "@t":
+                    setattr(m, name, s)
+                elif field.message_type is not None and field.message_type.full_name == TIMESTAMP:
+                    self.stamps.append(getattr(m, name))
+                else:
+                    self.times.append((m, name))
+            elif isinstance(s, int):
+                if convert is None:
+                    self.scalars.append((m, name, s))
+                else:
+                    self.converted.append((m, name, s, convert))
+            elif isinstance(s, list) and s and isinstance(s[0], dict):
+                items = getattr(m, name)
+                for item in s:
+                    self._add(items.add(), item)
+            elif isinstance(s, list) and convert is None and _is_run(s):
+                self.runs.append((getattr(m, name), slice(s[0], s[0] + len(s))))
+            elif isinstance(s, list):
+                self.lists.append((getattr(m, name), s, convert or float))
+            elif isinstance(s, dict) and "@" in s:
+                self.scaled.append((m, name, s["@"], float(s.get("scale", 1.0))))
+            elif isinstance(s, dict):
+                self._add(getattr(m, name), s)
             else:
-                times.append(name)
-        elif isinstance(s, int):
-            scalars.append((name, s, convert))
-        elif isinstance(s, list) and s and isinstance(s[0], dict):
-            repeated.append((name, [_filler(field.message_type, item) for item in s]))
-        elif isinstance(s, list) and convert is None and _is_run(s):
-            runs.append((name, slice(s[0], s[0] + len(s))))
-        elif isinstance(s, list):
-            lists.append((name, s, convert or float))
-        elif isinstance(s, dict) and "@" in s:
-            scaled.append((name, s["@"], float(s.get("scale", 1.0))))
-        elif isinstance(s, dict):
-            nested.append((name, *_filler(field.message_type, s)))
-        else:
-            raise ValueError(f"field {field.full_name}: cannot take {s!r}")
+                raise ValueError(f"field {field.full_name}: cannot take {s!r}")
 
-    def prepare(m) -> None:
-        for name, value in constants:
-            setattr(m, name, value)
-        for name, prepare_sub, _ in nested:
-            prepare_sub(getattr(m, name))
-        for name, items in repeated:
-            for prepare_item, _ in items:
-                prepare_item(getattr(m, name).add())
-
-    def fill(m, v: tuple, t: int) -> None:
-        for name in times:
-            setattr(m, name, t)
-        for name, i, convert in scalars:
-            setattr(m, name, v[i] if convert is None else convert(v[i]))
-        for name, part in runs:
-            getattr(m, name)[:] = v[part]
-        for name, indices, convert in lists:
-            getattr(m, name)[:] = [convert(v[i]) for i in indices]
-        for name, i, scale in scaled:
+    def fill(self, v: tuple, t: int):
+        """The message, with this record's values."""
+        for m, name, i in self.scalars:
+            setattr(m, name, v[i])
+        for m, name, i, convert in self.converted:
+            setattr(m, name, convert(v[i]))
+        for repeated, part in self.runs:
+            repeated[:] = v[part]
+        for repeated, indices, convert in self.lists:
+            repeated[:] = [convert(v[i]) for i in indices]
+        for m, name, i, scale in self.scaled:
             setattr(m, name, v[i] * scale)
-        for name in stamps:
-            stamp = getattr(m, name)
+        for m, name in self.times:
+            setattr(m, name, t)
+        for stamp in self.stamps:
             stamp.seconds, stamp.nanos = t // 1_000_000, t % 1_000_000 * 1000
-        for name, _, fill_sub in nested:
-            fill_sub(getattr(m, name), v, t)
-        for name, items in repeated:
-            for item, (_, fill_item) in zip(getattr(m, name), items):
-                fill_item(item, v, t)
-    return prepare, fill
+        return self.message
 
 
 # --- MAVLink records -------------------------------------------------------------------------------------------
@@ -312,19 +309,16 @@ class Logger:
             topic, viewed = m["topic"], self._viewed(m["topic"])
             cid = log.channel(topic, cls) if log else None
             if cid is not None or viewed:
-                prepare, fill = _filler(cls.DESCRIPTOR, m["fields"])
-                msg = cls()
-                prepare(msg)
-                outputs.append((m.get("when", 0), cid, topic, viewed, msg, fill))
+                outputs.append((m.get("when", 0), cid, topic, viewed, _Filled(cls, m["fields"]).fill))
         write = log.write if log else None
 
         def handle(t: int, data: bytes) -> None:
             v = unpack(data)
             bits = int(v[flags]) if flags is not None else 0
-            for when, cid, topic, viewed, msg, fill in outputs:
+            for when, cid, topic, viewed, fill in outputs:
                 if when and not bits & when:
                     continue
-                fill(msg, v, t)
+                msg = fill(v, t)
                 if cid is not None:
                     write(cid, t, msg.SerializeToString())
                 if viewed:  # the view takes the values out at once (the message is filled again next record)
