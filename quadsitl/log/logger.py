@@ -22,7 +22,6 @@ import struct
 import sys
 import time
 from importlib import import_module
-from operator import itemgetter
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -187,25 +186,24 @@ class MavlinkRecords:
         one protobuf message filled again for every frame (setting a field costs a tenth of what building a message
         from keyword arguments does; every field is set each time); a MAVLink 1 frame through pymavlink."""
         cls, payload_values, slow = codec.cls, codec.payload_values, self._decoded(codec.cls, pb)
-        slots, start = {}, 0  # field → its place among the struct's values (wire order; an array takes a slice)
-        for name, n in zip(cls.ordered_fieldnames, cls.array_lengths):
-            slots[name] = slice(start, start + n) if n else start
-            start += n or 1
-        scalars = [name for name in cls.fieldnames if not isinstance(slots[name], slice)]
-        arrays = [(name, slots[name]) for name in cls.fieldnames if isinstance(slots[name], slice)]
-        pick = itemgetter(*(slots[name] for name in scalars)) if len(scalars) > 1 else \
-            (lambda values: (values[slots[scalars[0]]],)) if scalars else (lambda values: ())
+        args = codec.arg_getter  # struct values → the fields in declaration order (an array as a tuple)
+        arrays = set(codec.arg_arrays)
+        scalars = [(i, name) for i, name in enumerate(cls.fieldnames) if i not in arrays]
+        array_fields = [(i, name) for i, name in enumerate(cls.fieldnames) if i in arrays]
+        single = len(cls.fieldnames) == 1  # then arg_getter gives the one value, not a tuple
         msg = pb()
 
         def build(raw: bytes):
             if raw[0] != mavlink_fast.MAGIC_V2:
                 return slow(raw)
-            values = payload_values(raw)
+            values = args(payload_values(raw))
+            if single:
+                values = (values,)
             msg.raw_frame, msg.src_system, msg.src_component, msg.packet_seq = raw, raw[5], raw[6], raw[4]
-            for name, value in zip(scalars, pick(values)):
-                setattr(msg, name, value)
-            for name, part in arrays:
-                getattr(msg, name)[:] = values[part]
+            for i, name in scalars:
+                setattr(msg, name, values[i])
+            for i, name in array_fields:
+                getattr(msg, name)[:] = values[i]
             return msg
         return build
 
