@@ -402,10 +402,9 @@ class Logger:
         The pipe is read in pauses, not waited on: a reader blocked on a pipe is woken by every write, which costs
         the writer (the frame loop) a wake-up per frame and the machine a context switch. A pause lasts until the pipe
         is about POLL_FILL full at the rate the last reads found (POLL_S to POLL_MAX_S): a lockstep run at ×25 is
-        read every ~0.15 s in batches of thousands of records, which costs the lockstep pair less than a read every
-        20 ms did (in time-sliced pairs, `quadsitl bench stack`'s way: a logging cost of 31 % against 38 %). The
-        pause ends at once when the writer closes the pipe (POLLHUP), so the file is finished as soon as the stream
-        ends."""
+        read every ~0.15 s in batches of thousands of records (in time-sliced pairs, `quadsitl bench stack`'s way, a
+        logging cost of 31 % against 38 % for a read every 20 ms, in one run of five pairs). The pause ends at once
+        when the writer closes the pipe (POLLHUP), so the file is finished as soon as the stream ends."""
         terminated = []
         signal.signal(signal.SIGTERM, lambda signum, frame: terminated.append(signum))
         os.set_blocking(fd, False)
