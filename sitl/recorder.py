@@ -1,12 +1,11 @@
 """What the plant records each frame: its state, sensors and the simulator link, handed to the logger as bytes.
 
 At each frame (`on_frame`, before the physics step, with the autopilot's answer in) the recorder appends the
-frame's records to the pipe's batch (quadsitl/log/pipe.py; written every 25 frames): a GPS fix when one went out,
-and, when due, the state: the state and output vectors, the command, the wind and the contact
+frame's records to the pipe's batch (quadsitl/log/pipe.py; written every 25 frames): the sensor readings, a GPS fix
+when one went out, and, when due, the state: the state and output vectors, the command, the wind and the contact
 record as they are (numpy's bytes, no copy into lists), with flags saying which messages the logger builds from them
 (truth and motors at --log-rate; the Foxglove transform and pose, battery and wind every POSE_EVERY frames). The
-simulator link's tap appends every MAVLink frame as it passed: the sensor readings are the HIL_SENSOR frames, as the
-autopilot got them (they are not recorded twice). The logger process decodes, encodes and writes.
+simulator link's tap appends every MAVLink frame as it passed. The logger process decodes, encodes and writes.
 
 `attach_plant_log(server, args)` wires a recorder to a HilServer and returns the closer to call on the way out.
 """
@@ -28,6 +27,7 @@ from sitl.state import POS, QUAT, RATE, VEL
 
 POSE_EVERY = 5  # frames between Foxglove poses, battery and wind records (50 Hz at the 250 Hz HIL rate)
 STATE, POSE = 1, 2  # the state record's flags: truth and motors due; pose, battery and wind due
+SENSORS = struct.Struct("<13d")  # SensorFrame.readings as they are: accel, gyro, mag, pressure, altitude, °C, fields
 GPS = struct.Struct("<11d")  # time_usec, lat, lon, alt, velocity NED, fix type, satellites, eph, epv
 
 
@@ -76,12 +76,16 @@ class PlantRecorder:
              "fields": {"time_us": t, "wind_ned": [w0, w0 + 1, w0 + 2]}}], flags=flags)
         self.state_bytes = 8 * (flags + 1)
         self.flag_bytes = [struct.pack("<d", bits) for bits in range(4)]
+        self.k_sensors = pipe.doubles_record(SENSORS.size // 8, [{
+            "topic": "/plant/sensors", "schema": "quadsitl.SensorFrame", "fields": {
+                "time_us": t, "accel": [0, 1, 2], "gyro": [3, 4, 5], "mag": [6, 7, 8], "pressure_Pa": 9,
+                "pressure_alt_m": 10, "temperature_C": 11, "fields_updated": 12}}])
         self.k_gps = pipe.doubles_record(GPS.size // 8, [{
             "topic": "/plant/gps", "schema": "quadsitl.GpsSample", "fields": {
                 "time_us": t, "time_usec": 0, "lat_deg": 1, "lon_deg": 2, "alt_m": 3, "vel_ned": [4, 5, 6],
                 "fix_type": 7, "satellites": 8, "eph_m": 9, "epv_m": 10}}])
         self.frames = 0
-        self.state_due = Schedule(log_rate)  # truth and motors
+        self.state_due = Schedule(log_rate)  # truth and motors (sensors: every frame)
         server.frame_hooks.append(self.on_frame)
         if pipe.path is not None:  # the live view shows no MAVLink
             tap_link(self, server.link)
@@ -90,6 +94,7 @@ class PlantRecorder:
         """The frame's records, before the physics step, then the frame's end (pipe.send)."""
         t = server.time_us
         add, header = self.add, HEADER.pack
+        add(header(SENSORS.size, self.k_sensors, t) + SENSORS.pack(*frame.readings))
         gps = frame.gps
         if gps is not None:
             add(header(GPS.size, self.k_gps, t) + GPS.pack(gps.time_usec, gps.lat_deg, gps.lon_deg, gps.alt_m,

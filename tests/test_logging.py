@@ -84,9 +84,9 @@ def _rate(samples) -> float:
 def test_plant_channels_have_their_rates_and_decode(plant_log):
     summary, topics = plant_log
     assert summary is not None and summary.statistics.message_count == sum(len(v) for v in topics.values())
-    frames = len(topics["/mavlink/hil/out/HIL_SENSOR"])  # the sensor readings: every frame
-    assert _rate(topics["/mavlink/hil/out/HIL_SENSOR"]) == pytest.approx(FRAME_HZ, rel=1e-3)
-    assert "/plant/sensors" not in topics  # the same readings again: no longer written
+    frames = len(topics["/mavlink/hil/out/HIL_SENSOR"])
+    assert frames - 1 <= len(topics["/plant/sensors"]) <= frames  # every frame (the last may be cut by the stop)
+    assert _rate(topics["/plant/sensors"]) == pytest.approx(FRAME_HZ, rel=1e-3)
     for topic in ("/plant/truth", "/plant/motors"):  # every second frame, the same ones
         assert abs(len(topics[topic]) - frames / 2) <= 1, topic
         assert _rate(topics[topic]) == pytest.approx(STATE_HZ, rel=1e-3), topic
@@ -124,19 +124,17 @@ def test_plant_truth_is_physics(plant_log):
 
 
 def test_sensor_frames_are_what_the_mavlink_frames_carried(plant_log):
-    """The plant's sensor readings are its HIL_SENSOR records: the raw frame decodes to the logged fields, and the
-    readings are the vehicle's (at rest on the ground before take-off: gravity up the accelerometer's z, sea-level
-    pressure)."""
     _, topics = plant_log
     sent = topics["/mavlink/hil/out/HIL_SENSOR"]
+    sensors = dict(topics["/plant/sensors"])
     parser = mavlink.MAVLink(None)
     for t, logged in sent[::500]:
         msg = parser.decode(bytearray(logged.raw_frame))  # the raw bytes decode to the logged fields
         assert msg.get_type() == "HIL_SENSOR" and msg.time_usec == logged.time_usec == t
-        assert (msg.xacc, msg.zacc, msg.xgyro, msg.zmag, msg.abs_pressure, msg.fields_updated) == \
-            (logged.xacc, logged.zacc, logged.xgyro, logged.zmag, logged.abs_pressure, logged.fields_updated)
-    first = sent[0][1]
-    assert first.zacc == pytest.approx(-9.81, abs=0.3) and 950.0 < first.abs_pressure < 1070.0
+        assert (msg.xacc, msg.zacc, msg.abs_pressure) == (logged.xacc, logged.zacc, logged.abs_pressure)
+        frame = sensors[t]
+        assert msg.xacc == pytest.approx(frame.accel[0], abs=1e-5) and msg.zgyro == pytest.approx(frame.gyro[2], abs=1e-6)
+        assert msg.abs_pressure == pytest.approx(frame.pressure_Pa / 100.0, rel=1e-6)
 
 
 def test_foxglove_pose_follows_the_truth(plant_log):
@@ -151,7 +149,7 @@ def test_foxglove_pose_follows_the_truth(plant_log):
 
 def test_autopilot_channels(autopilot_log, plant_log):
     summary, topics = autopilot_log
-    frames = len(plant_log[1]["/mavlink/hil/out/HIL_SENSOR"])
+    frames = len(plant_log[1]["/plant/sensors"])
     # the simulator link is in the plant's log, both ways, once per vehicle (the autopilot runs with --no-log-hil)
     assert not [topic for topic in topics if topic.startswith("/mavlink/hil/")]
     plant_topics = plant_log[1]

@@ -82,7 +82,7 @@ def test_a_sigkill_in_lockstep_loses_at_most_a_few_frames_of_the_log(tmp_path, k
         procs.stop(timeout=30)
     files = {p.name.rsplit("_", 1)[1][:-5]: p for p in tmp_path.glob("*.mcap")}
     logs = {name: FlightLogs([path]) for name, path in files.items()}
-    sensors = _last_us(logs["plant"], "/mavlink/hil/out/HIL_SENSOR")
+    sensors = _last_us(logs["plant"], "/plant/sensors")
     answered = _last_us(logs["plant"], "/mavlink/hil/in/HIL_ACTUATOR_CONTROLS")
     estimate = _last_us(logs["autopilot"], "/autopilot/estimate")  # 50 Hz
     for name, log in logs.items():
