@@ -30,6 +30,7 @@ from quadsitl import mavlink_fast
 from quadsitl.log.pipe import DECLARE, HEADER
 from quadsitl.log.schema import mavlink_fields, schemas
 from quadsitl.log.writer import FLUSH_SIM_S, FLUSH_WALL_S, FlightLog
+from quadsitl.process import whole_lines
 
 READ_BYTES = 1 << 20
 POLL_S = 0.02  # the shortest pause between reads of the pipe
@@ -447,6 +448,7 @@ class Logger:
 
 
 def main() -> int:
+    whole_lines()
     for sig in (signal.SIGINT, signal.SIGHUP):  # as LogPipe started us; and when started by hand
         signal.signal(sig, signal.SIG_IGN)
     logger = Logger()
