@@ -151,7 +151,19 @@ class Spin:
 
 
 class Framing:
-    """The framing a MAVLink link does for its own messages, on its codec `self.mav`: one numbering per link."""
+    """The framing a MAVLink link does for its own messages, on its codec `self.mav`: one numbering per link. A link
+    has `name`, `remote` (its default peer, or None), `tap` and `send_bytes(data, to)`."""
+
+    def send(self, msg, to: Address | None = None) -> bytes | None:
+        """Pack and send to `to` or the peer; returns the bytes, or None if there is nobody to send to yet."""
+        target = to or self.remote
+        if target is None:
+            return None
+        data = self.pack(msg)
+        self.send_bytes(data, target)
+        if self.tap:
+            self.tap(self.name, "out", data, msg)
+        return data
 
     def pack(self, msg) -> bytes:
         """The frame for msg, with this link's next sequence number (receivers count lost packets by it)."""
@@ -193,17 +205,6 @@ class UdpLink(Framing):
 
     def fileno(self) -> int:
         return self.sock.fileno()
-
-    def send(self, msg, to: Address | None = None) -> bytes | None:
-        """Pack and send to `to` or the peer; returns the bytes, or None if there is nobody to send to yet."""
-        target = to or self.remote
-        if target is None:
-            return None
-        data = self.pack(msg)
-        self.send_bytes(data, target)
-        if self.tap:
-            self.tap(self.name, "out", data, msg)
-        return data
 
     def send_values(self, cls, values, to: Address | None = None) -> bytes | None:
         """send(cls(...)) for a 250 Hz message given as its wire values (mavlink_fast.MessageCodec.wire_values),

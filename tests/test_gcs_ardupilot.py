@@ -73,9 +73,13 @@ class Client:
         self.mav.param_set_send(self.sim.sysid, 1, name.encode(), value, 9)
         return self.recv("PARAM_VALUE", lambda m: m.param_id == name)
 
-    def rate_hz(self, kind, seconds=2.0):
-        """The rate of `kind` in sim time (its time_boot_ms) over `seconds` of sim time."""
+    def rate_hz(self, kind, seconds=2.0, settle_s=0.5):
+        """The rate of `kind` in sim time (its time_boot_ms) over `seconds` of sim time, from `settle_s` after the
+        first one that arrives (those sent before a rate request took effect may still be on their way)."""
+        start = self.recv(kind).time_boot_ms + settle_s * 1000
         first = self.recv(kind)
+        while first.time_boot_ms < start:
+            first = self.recv(kind)
         last, n = first, 0
         while last.time_boot_ms - first.time_boot_ms < seconds * 1000:
             last, n = self.recv(kind), n + 1

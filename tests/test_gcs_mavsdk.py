@@ -2,6 +2,7 @@
 offboard velocity (issue 4). The API link is the one MAVSDK listens on (udpin://0.0.0.0:PORT)."""
 
 import asyncio
+import contextlib
 import math
 
 import pytest
@@ -32,13 +33,19 @@ async def _first(generator, predicate, timeout=60.0):
     return await asyncio.wait_for(scan(), timeout)
 
 
-async def _fly(api_port):
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    log = []
-    async with Mavsdk(cfg) as sdk:
+@contextlib.asynccontextmanager
+async def _ground_station(api_port):
+    """MAVSDK as a ground station on the vehicle's API link: the autopilot it finds there."""
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
         await sdk.add_any_connection(f"udpin://0.0.0.0:{api_port}")
         system = await sdk.first_autopilot(timeout_s=20.0)
         assert system is not None, "MAVSDK found no autopilot"
+        yield system
+
+
+async def _fly(api_port):
+    log = []
+    async with _ground_station(api_port) as system:
         tel, act, mis, off = TelemetryAsync(system), ActionAsync(system), MissionAsync(system), OffboardAsync(system)
         health = await _first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok
                               and h.is_armable)

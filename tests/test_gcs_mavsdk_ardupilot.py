@@ -9,22 +9,17 @@ import pytest
 from tools.simulation import Simulation
 
 pytest.importorskip("mavsdk")
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
-from tests.test_gcs_mavsdk import _first  # noqa: E402
+from tests.test_gcs_mavsdk import _first, _ground_station  # noqa: E402
 
 pytestmark = pytest.mark.stack
 
 
 async def _fly(sim):
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     log = []
-    async with Mavsdk(cfg) as sdk:
-        await sdk.add_any_connection(f"udpin://0.0.0.0:{sim.api_port}")
-        system = await sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "MAVSDK found no autopilot"
+    async with _ground_station(sim.api_port) as system:
         tel, act = TelemetryAsync(system), ActionAsync(system)
         await _first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok)
         await act.set_takeoff_altitude(6.0)

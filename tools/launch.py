@@ -54,21 +54,14 @@ def free_udp_port(host: str = HOST) -> int:
     raise OSError(f"no free UDP port on {host} in {FREE_PORT_RANGE.start}..{FREE_PORT_RANGE.stop - 1}")
 
 
-def check_udp_port_free(port: int, what: str, host: str = HOST) -> None:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def check_port_free(port: int, what: str, protocol: str = "UDP", host: str = HOST) -> None:
+    """UserError naming `what` if `port` (UDP or TCP) on host cannot be bound now."""
+    kind = socket.SOCK_DGRAM if protocol == "UDP" else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as s:
         try:
             s.bind((host, port))
         except OSError:
-            raise UserError(f"{what}: UDP port {port} on {host} is in use (is another quadsitl running? "
-                            "try --instance N)") from None
-
-
-def check_tcp_port_free(port: int, what: str, host: str = HOST) -> None:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            raise UserError(f"{what}: TCP port {port} on {host} is in use (is another quadsitl running? "
+            raise UserError(f"{what}: {protocol} port {port} on {host} is in use (is another quadsitl running? "
                             "try --instance N)") from None
 
 

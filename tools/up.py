@@ -45,7 +45,7 @@ def _specs(args: argparse.Namespace):
     from autopilot.params import parse_overrides
     from autopilot.script import parse as parse_script
     from quadsitl.errors import UserError
-    from tools.launch import VehicleSpec, check_tcp_port_free, check_udp_port_free
+    from tools.launch import VehicleSpec, check_port_free
     from quadsitl.mavlink import LinkUrl
     from sitl.airframe import load_airframe
 
@@ -70,11 +70,11 @@ def _specs(args: argparse.Namespace):
                            extra_links=list(args.mavlink), log_dir=args.log_dir, no_log=args.no_log,
                            log_rate=args.log_rate, gcs_port=args.gcs_port, signing_key=args.signing_key,
                            autopilot_args=["--exit-when-done"] if args.script else [])
-        check_udp_port_free(spec.sim_port, f"vehicle instance {i} simulator")
+        check_port_free(spec.sim_port, f"vehicle instance {i} simulator")
         if spec.flavour == "ardupilot":
             from autopilot.gcs.ardupilot import default_tcp_port
 
-            check_tcp_port_free(default_tcp_port(i), f"vehicle instance {i} MAVLink TCP server")
+            check_port_free(default_tcp_port(i), f"vehicle instance {i} MAVLink TCP server", "TCP")
         specs.append(spec)
     return specs
 

@@ -55,15 +55,6 @@ class TcpLink(Framing):
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def send(self, msg, to: Address | None = None):
-        if to is None:
-            return None
-        data = self.pack(msg)
-        self.send_bytes(data, to)
-        if self.tap:
-            self.tap(self.name, "out", data, msg)
-        return data
-
     def send_bytes(self, data: bytes, to: Address | None = None) -> None:
         """One frame to one client, whole or not at all: when its socket takes only part of a frame, the rest goes
         first next time, and frames meanwhile are dropped (a slow reader loses frames, never half of one)."""
