@@ -432,6 +432,7 @@ def _window(text: str) -> tuple[int, int]:
 def run(args: argparse.Namespace) -> int:
     from autopilot.herald import Herald
     from autopilot.recorder import attach_autopilot_log
+    from quadsitl.log.recording import prestart_logger
     from quadsitl.process import preparing, settle_heap, stop_on_signals
 
     def say(text: str) -> None:
@@ -439,6 +440,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"autopilot: {text}", file=sys.stderr, flush=True)
 
     stop_on_signals()
+    prestart_logger(args)  # its start-up overlaps ours
     links = [] if args.no_gcs else ground_links(args)
     # the vehicle shows while it prepares
     herald = Herald(links, InstancePorts(args.instance).sysid, args.flavour).start()

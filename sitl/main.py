@@ -125,6 +125,7 @@ def _gust(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    from quadsitl.log.recording import prestart_logger
     from quadsitl.process import preparing, settle_heap, stop_on_signals
     from sitl.recorder import attach_plant_log
 
@@ -133,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"plant: {text}", file=sys.stderr, flush=True)
 
     stop_on_signals()
+    prestart_logger(args)  # its start-up overlaps ours
     try:
         with preparing(say, "compiling the physics kernels"):
             server = build_server(args)

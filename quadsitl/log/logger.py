@@ -275,9 +275,9 @@ class Logger:
 
     def _start(self, start: dict) -> None:
         self.process = start["process"]
-        if start.get("fd") is not None:
-            self.log = FlightLog(os.fdopen(start["fd"], "wb"), start["metadata"])
-            self.path = start.get("path")
+        if start.get("path") is not None:  # the parent created it (so a bad --log-dir was its error, not ours)
+            self.path = start["path"]
+            self.log = FlightLog(open(self.path, "wb"), start["metadata"])
         if start.get("view"):
             try:
                 self.view = open_view(start["view"], self.process)

@@ -9,7 +9,7 @@ pauses of 20–250 ms, as long as the pipe takes to fill by half, rather than wa
 nobody). Decoding, encoding, compression and writing happen in the logger, on the other core.
 
 The stream: records of `HEADER` (payload length, kind, simulation time µs) and the payload. Kind 0 is a declaration
-(JSON): the first one starts the log (`start`: file descriptor, metadata, live view), the others declare the kinds
+(JSON): the first one starts the log (`start`: the file's path, metadata, live view), the others declare the kinds
 the records use, the last one (`end`) says what was dropped. The logger finishes the file when the pipe reaches its
 end, so it outlives a parent killed with SIGKILL; it ignores SIGINT (a terminal's Ctrl-C reaches the whole process
 group: the parent decides), and on SIGTERM drains what is in the pipe and finishes.
@@ -48,13 +48,32 @@ def _ignore_stops() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
+_PRESTARTED: list[tuple[subprocess.Popen, int]] = []  # LogPipe.prestart()'s logger, for the next LogPipe
+
+
+def _start_logger() -> tuple[subprocess.Popen, int]:
+    """A logger process reading a new pipe (PIPE_BYTES); returns it and the pipe's non-blocking write end."""
+    read_fd, write_fd = os.pipe()
+    try:
+        fcntl.fcntl(write_fd, F_SETPIPE_SZ, PIPE_BYTES)
+    except OSError:
+        pass  # above /proc/sys/fs/pipe-max-size: the default 64 KiB will do, with more waiting
+    try:
+        logger = subprocess.Popen([sys.executable, "-m", "quadsitl.log.logger"], stdin=read_fd,
+                                  stdout=subprocess.DEVNULL, close_fds=True, preexec_fn=_ignore_stops)
+    finally:
+        os.close(read_fd)
+    os.set_blocking(write_fd, False)
+    return logger, write_fd
+
+
 class LogPipe:
     """The parent's end: declare the record kinds, add() records each frame, send() at its end, close()."""
 
     def __init__(self, process: str, path: Path | None, metadata: dict[str, str], *, view: dict | None = None,
                  lossless: bool = True):
         """path: the MCAP file to write (None: the live view only); view: the live view's LiveOptions as a dict and
-        its rotor geometry (quadsitl.log.logger.open_view)."""
+        its rotor geometry (quadsitl.log.logger.open_view). The logger is the one `prestart()` started, if any."""
         self.process, self.path, self.lossless = process, path, lossless
         self.batch: list[bytes] = []
         self.add = self.batch.append  # add(HEADER.pack(len(payload), kind, t_us) + payload): one record
@@ -63,31 +82,24 @@ class LogPipe:
         self.dropped_batches = self.dropped_records = 0
         self._must_send = False  # the batch holds a declaration: never dropped
         self.broken = False
-        file_fd = None
         if path is not None:
             from quadsitl.errors import UserError
 
-            try:  # opened here, so that a log directory we cannot write to is one line before the flight
-                file_fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:  # created here, so that a log directory we cannot write to is one line before the flight
+                os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644))
             except OSError as exc:
                 raise UserError(f"log file {str(path)!r}: cannot create it ({exc.strerror})") from None
-        read_fd, self.fd = os.pipe()
-        try:
-            fcntl.fcntl(self.fd, F_SETPIPE_SZ, PIPE_BYTES)
-        except OSError:
-            pass  # above /proc/sys/fs/pipe-max-size: the default 64 KiB will do, with more waiting
-        try:
-            self.logger = subprocess.Popen([sys.executable, "-m", "quadsitl.log.logger"], stdin=read_fd,
-                                           stdout=subprocess.DEVNULL, close_fds=True, preexec_fn=_ignore_stops,
-                                           pass_fds=() if file_fd is None else (file_fd,))
-        finally:
-            os.close(read_fd)
-            if file_fd is not None:
-                os.close(file_fd)
-        os.set_blocking(self.fd, False)
+        self.logger, self.fd = _PRESTARTED.pop() if _PRESTARTED else _start_logger()
         self._frames = 0  # frames in the batch
-        self.declare({"start": {"process": process, "fd": file_fd, "path": str(path) if path else None,
+        self.declare({"start": {"process": process, "path": os.path.abspath(path) if path else None,
                                 "metadata": metadata, "view": view}})
+
+    @staticmethod
+    def prestart() -> None:
+        """Start the logger now, for the LogPipe made later: its interpreter and imports (~0.3 s of CPU) then overlap
+        the process's own preparation instead of the first second of the flight."""
+        if not _PRESTARTED:
+            _PRESTARTED.append(_start_logger())
 
     # --- declarations (before the frames; they are never dropped) -------------------------------------------------
     def declare(self, what: dict) -> int:

@@ -12,11 +12,17 @@ import os
 from dataclasses import asdict
 from typing import Callable
 
-from quadsitl.log.live import RERUN_ENV, LiveOptions, open_view_target
+from quadsitl.log.live import RERUN_ENV, LiveOptions, open_view_target, wants_view
 from quadsitl.log.pipe import LogPipe
 from quadsitl.log.writer import log_path
 from quadsitl.process import ignore_stop_signals
 from quadsitl.runs import RUN_STAMP_ENV, log_dir, utc_stamp
+
+
+def prestart_logger(args) -> None:
+    """Start the logger ahead (LogPipe.prestart), if these arguments will want one: call it first thing."""
+    if not getattr(args, "no_log", False) or wants_view(args) or os.environ.get(RERUN_ENV):
+        LogPipe.prestart()
 
 
 def open_pipe(args, airframe, process: str, metadata: Callable[[], dict[str, str]],
