@@ -82,7 +82,7 @@ class Autopilot:
         self.sysid = sysid
         self.quiet = quiet
         self.param_file = param_file
-        self.hil = UdpLink("hil", sysid, 1, remote=plant_address, learn_peer=False)
+        self.hil = UdpLink("hil", sysid, 1, remote=plant_address, learn_peer=False, only_remote=True)
         self.script = script
         self.n = vehicle.rotor_count
         self._unused_controls = (0.0,) * (16 - self.n)
@@ -156,14 +156,10 @@ class Autopilot:
                                                     mav.MAV_STATE_STANDBY, 3))
 
     def take_frames(self) -> None:
-        """Everything waiting on the simulator link, from the plant only; of several sensor frames, only the newest
-        is flown (the others are counted and said once: the autopilot fell behind)."""
-        batch = []
-        for msg, addr in self.hil.receive():
-            if addr != self.hil.remote:
-                self._refuse(f"stranger{addr}", f"Ignoring the simulator link from {addr[0]}:{addr[1]}: not our plant")
-                continue
-            batch.append(msg)
+        """Everything waiting on the simulator link (its socket is connected to the plant: the kernel drops anyone
+        else's datagrams); of several sensor frames, only the newest is flown (the others are counted and said once:
+        the autopilot fell behind)."""
+        batch = [msg for msg, _ in self.hil.receive()]
         newest = max((i for i, m in enumerate(batch) if _is_sensor_frame(m)), default=None)
         for i, msg in enumerate(batch):
             if i != newest and _is_sensor_frame(msg):  # older, or the same frame twice (resent)

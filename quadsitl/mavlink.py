@@ -189,9 +189,16 @@ class UdpLink(Framing):
     """One MAVLink endpoint over UDP."""
 
     def __init__(self, name: str, sysid: int, compid: int, *, local: Address | socket.socket = ("127.0.0.1", 0),
-                 remote: Address | None = None, learn_peer: bool = True, tap: Tap | None = None):
+                 remote: Address | None = None, learn_peer: bool = True, tap: Tap | None = None,
+                 only_remote: bool = False):
+        """only_remote: the socket is connected to `remote`, so the kernel drops anyone else's datagrams and sends to
+        it without a route lookup each time (a third of a loopback send on a virtual machine)."""
         self.name = name
         self.sock = bind_udp(local, name)
+        self.connected = None
+        if only_remote and remote is not None:
+            self.sock.connect(remote)
+            self.connected = remote
         self.local = self.sock.getsockname()
         self.remote = remote
         self.learn_peer = learn_peer and remote is None
@@ -227,7 +234,10 @@ class UdpLink(Framing):
         if target is None:
             return
         try:
-            self.sock.sendto(data, target)
+            if target is self.connected:
+                self.sock.send(data)
+            else:
+                self.sock.sendto(data, target)
             self.sent += 1
         except (BlockingIOError, ConnectionRefusedError, OSError):
             pass  # a UDP peer that is not there yet; MAVLink is lossy by design

@@ -175,7 +175,7 @@ def _hil_sensor(t_us, zacc=-9.81, nan=False):
 
 def test_the_autopilot_refuses_bad_frames_and_keeps_its_heartbeat(tmp_path):
     """The test is the plant: frames whose time goes back or leaps, non-finite frames and a stranger's frames are
-    refused; a repeated frame gets the same answer; while no frames come, HEARTBEAT goes on with a critical status."""
+    refused (the stranger's silently: the autopilot's simulator socket is connected to its plant); a repeated frame gets the same answer; while no frames come, HEARTBEAT goes on with a critical status."""
     sim, gcs, stranger = _udp(), _udp(), _udp()
     mav = _codec(1, 51)
     ap = subprocess.Popen([sys.executable, "-m", "autopilot", "--plant", f"127.0.0.1:{sim.getsockname()[1]}",
@@ -202,7 +202,7 @@ def test_the_autopilot_refuses_bad_frames_and_keeps_its_heartbeat(tmp_path):
         assert frame(_hil_sensor(25 * 4000))[-1].get_msgbuf() == answers[25].get_msgbuf()  # repeated: same answer
         assert frame(_hil_sensor(10 * 4000)) == []  # back in time
         assert frame(_hil_sensor(10**12)) == []  # a leap
-        assert frame(_hil_sensor(26 * 4000), source=stranger) == []  # not our plant
+        assert frame(_hil_sensor(26 * 4000), source=stranger) == []  # not our plant: the kernel drops it
         nan = frame(_hil_sensor(26 * 4000, nan=True))  # non-finite: the last answer again
         assert nan and nan[-1].time_usec == 25 * 4000
         assert frame(_hil_sensor(26 * 4000))[-1].time_usec == 26 * 4000  # and on it goes
@@ -217,7 +217,7 @@ def test_the_autopilot_refuses_bad_frames_and_keeps_its_heartbeat(tmp_path):
         for s in (sim, gcs, stranger):
             s.close()
     assert ap.returncode == 0 and "Traceback" not in out, out
-    for fragment in ("time goes back", "leaps", "non-finite", "not our plant", "Simulator link lost"):
+    for fragment in ("time goes back", "leaps", "non-finite", "Simulator link lost"):
         assert fragment in out, (fragment, out)
 
 
