@@ -7,7 +7,10 @@ start-up does not count.
 
 Then, each on its own: lockstep with two CPU hogs at normal priority beside it (a laptop with QGroundControl, a browser
 and an IDE), paced ×1 with the same hogs (the factor it achieves, link losses, each process's CPU share of a core),
-and lockstep through a relay that loses 10 % of the datagrams against the same relay losing none.
+and lockstep through a relay that loses 10 % of the datagrams against the same relay losing none. Last, two bare
+processes that only pass HIL-sized datagrams back and forth: the round trip no code of ours runs in, and the factor
+it alone would allow (the ceiling of any lockstep pair on this machine); and the loggers' CPU per simulated second
+(what logging costs is where that CPU comes from).
 
 The two stacks of a pair run at the same time, taking turns of SLICE_S of wall time: the one whose turn it is not is
 stopped (SIGSTOP), so the two never compete for the CPU, and each one's throughput is its sim time over its own
@@ -121,6 +124,68 @@ def _signal_all(procs, sig) -> None:
                     pass
 
 
+def _transport_round_trip_us(round_trips: int = 20_000) -> float:
+    """The median round trip of a HIL_SENSOR-sized datagram and a HIL_ACTUATOR_CONTROLS-sized answer between two
+    Python processes over loopback UDP, each waiting as the pair does (quadsitl.mavlink.Spin, then the kernel) and
+    doing nothing else: the part of a lockstep frame that no code of ours runs in. 4 ms (a 250 Hz frame) over it is
+    the factor a pair of processes that took no time at all would reach here."""
+    import select
+    import socket
+
+    from quadsitl.mavlink import Spin
+
+    plant, autopilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for sock in (plant, autopilot):
+        sock.bind(("127.0.0.1", 0))
+        sock.setblocking(False)
+    autopilot.connect(plant.getsockname())  # as the autopilot's simulator link is
+
+    def wait(sock, spin) -> None:
+        poller = select.poll()
+        poller.register(sock, select.POLLIN)
+        if not spin.wait(poller.poll, 1.0):
+            poller.poll(1000)
+
+    child = os.fork()
+    if child == 0:  # the autopilot: answer every frame
+        try:
+            spin = Spin()
+            for _ in range(round_trips):
+                wait(autopilot, spin)
+                autopilot.recv(65535)
+                autopilot.send(bytes(81))
+        finally:
+            os._exit(0)
+    spin, times, peer = Spin(), [], autopilot.getsockname()
+    try:
+        for _ in range(round_trips):
+            start = time.perf_counter()
+            plant.sendto(bytes(77), peer)
+            wait(plant, spin)
+            plant.recvfrom(65535)
+            times.append(time.perf_counter() - start)
+    finally:
+        os.waitpid(child, 0)
+        plant.close()
+        autopilot.close()
+    return statistics.median(times) * 1e6
+
+
+def _logger_cpu_per_sim_s(log_dir: str, sim_s: float) -> float:
+    """The CPU seconds both loggers of a run spent (their logs' quadsitl_log metadata, start-up included) per second
+    of simulated time."""
+    from mcap.reader import make_reader
+
+    total = 0.0
+    for name in os.listdir(log_dir):
+        if name.endswith(".mcap"):
+            with open(os.path.join(log_dir, name), "rb") as f:
+                for record in make_reader(f).iter_metadata():
+                    if record.name == "quadsitl_log":
+                        total += float(record.metadata.get("logger_cpu_s", 0.0))
+    return total / max(sim_s, 1e-9)
+
+
 def _run_in_turns(specs, workdir: str, tags) -> list[dict]:
     """Stacks started together, each running in turn for SLICE_S while the others are stopped, to their ends; each
     one's stats with "turn_realtime_factor": its paired sim time over the wall time of its turns in that span."""
@@ -176,6 +241,8 @@ def run(args: argparse.Namespace) -> dict:
                 [_spec(seconds, True, None, work, f"lockstep-{k}"),
                  _spec(seconds, True, os.path.join(work, f"logs-{k}"), work, f"lockstep-logged-{k}")],
                 work, [f"lockstep-{k}", f"lockstep-logged-{k}"])
+            logged["logger_cpu_s_per_sim_s"] = _logger_cpu_per_sim_s(os.path.join(work, f"logs-{k}"),
+                                                                   logged["plant"]["sim_s"])
             bare_runs.append(bare)
             logged_runs.append(logged)
         _progress(f"paced ×1, {realtime_seconds:g} s")
@@ -189,6 +256,8 @@ def run(args: argparse.Namespace) -> dict:
         _progress(f"lockstep through a relay losing 0 % and 10 % of the datagrams, {seconds / 2:g} s of sim each")
         relayed = _lossy(seconds / 2, 0.0, work, "relay-0")
         lossy = _lossy(seconds / 2, 0.10, work, "relay-10")
+        _progress("the bare round trip between two processes")
+        round_trip_us = _transport_round_trip_us()
 
     def rtf(r) -> float:
         return r["turn_realtime_factor"]
@@ -215,6 +284,9 @@ def run(args: argparse.Namespace) -> dict:
         "logging_throughput_cost": statistics.median(pair_costs) if pair_costs else 0.0,
         "logging_throughput_cost_pairs": pair_costs,
         "logging_throughput_cost_best_runs": 1.0 - rtf(logged) / rtf(bare) if rtf(bare) > 0 else 0.0,
+        "logger_cpu_ms_per_sim_s": 1e3 * statistics.median(r["logger_cpu_s_per_sim_s"] for r in logged_runs),
+        "transport_round_trip_us": round_trip_us,
+        "realtime_factor_transport_only": 4000.0 / round_trip_us,  # a 250 Hz frame over the bare round trip
         # every run, to see the spread a shared machine gives (the throughputs above are the best of each)
         "realtime_factor_lockstep_runs": [rtf(r) for r in bare_runs],
         "realtime_factor_lockstep_logging_runs": [rtf(r) for r in logged_runs],
