@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import operator
 import select
 import sys
 import time
@@ -160,6 +161,9 @@ class Autopilot:
         else's datagrams); of several sensor frames, only the newest is flown (the others are counted and said once:
         the autopilot fell behind)."""
         batch = [msg for msg, _ in self.hil.receive()]
+        if len(batch) == 1:  # a lockstep frame (or a message alone): nothing to choose between
+            self.handle(batch[0])
+            return
         newest = max((i for i, m in enumerate(batch) if _is_sensor_frame(m)), default=None)
         for i, msg in enumerate(batch):
             if i != newest and _is_sensor_frame(msg):  # older, or the same frame twice (resent)
@@ -327,9 +331,8 @@ def _is_sensor_frame(msg) -> bool:
     return msg.get_type() == "HIL_SENSOR" and getattr(msg, "id", 0) == 0
 
 
-def _sensor_values(msg) -> tuple:
-    return (msg.xacc, msg.yacc, msg.zacc, msg.xgyro, msg.ygyro, msg.zgyro, msg.xmag, msg.ymag, msg.zmag,
-            msg.abs_pressure, msg.diff_pressure, msg.pressure_alt, msg.temperature)
+_sensor_values = operator.attrgetter("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag",
+                                     "abs_pressure", "diff_pressure", "pressure_alt", "temperature")
 
 
 def build_autopilot(args: argparse.Namespace, links: list | None = None, before_ground=None) -> Autopilot:

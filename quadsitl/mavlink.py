@@ -292,6 +292,8 @@ class UdpLink(Framing):
                 if self.tap:
                     self.tap(self.name, "in", msg.get_msgbuf(), msg)
                 out.append((msg, addr))
+            if not self._poll.poll(0):  # nothing more: a poll costs a third of the failing read that would say so
+                return out
         return out
 
     def discard(self, max_datagrams: int) -> int:
