@@ -22,6 +22,7 @@ import time
 from autopilot.commander import MOTORS_OFF, Output
 from quadsitl import options
 from quadsitl.mavlink import Spin
+from quadsitl.process import stop_requested
 from quadsitl.ports import GCS_PORT, HOST, InstancePorts
 
 GCS_LOCAL_PORT, API_LOCAL_PORT = 18570, 14580  # PX4 SITL's local ports for its GCS and API links (+ instance)
@@ -300,6 +301,8 @@ class Autopilot:
         hello_at = 0.0
         spin = Spin()  # the next frame follows our answer within microseconds in lockstep
         while True:
+            if stop_requested():  # a stop whose KeyboardInterrupt a callback swallowed
+                raise KeyboardInterrupt
             now = time.monotonic()
             timeout = KEEP_ALIVE_S
             if self.last_us is None:

@@ -44,15 +44,34 @@ def ignore_stop_signals() -> None:
         signal.signal(sig, _stopping_already)
 
 
+_stop_requested = False
+
+
+def stop_requested() -> bool:
+    """A stop signal has come. Its KeyboardInterrupt may have been swallowed: raised while Python ran a callback for
+    C code (llvmlite's, while numba compiles; a __del__), it goes to sys.unraisablehook, not to the main loop. So
+    `preparing` and the frame loops look here too."""
+    return _stop_requested
+
+
+def _quiet_swallowed_stop(unraisable) -> None:
+    if issubclass(unraisable.exc_type, KeyboardInterrupt) and _stop_requested:
+        return  # our stop, where it could not propagate: not a traceback on the terminal; the next check stops us
+    sys.__unraisablehook__(unraisable)
+
+
 def stop_on_signals() -> None:
     """SIGINT (Ctrl-C) and SIGTERM stop the process as Ctrl-C does: KeyboardInterrupt in the main thread, once. Both
     do nothing from then on, so that a second Ctrl-C (or `up`'s SIGTERM after a terminal's Ctrl-C reached the whole
     process group) cannot cut the way out short: the `finally` blocks stop the loops and finish the logs."""
 
     def stop(signum, frame):
+        global _stop_requested
+        _stop_requested = True
         ignore_stop_signals()
         raise KeyboardInterrupt
 
+    sys.unraisablehook = _quiet_swallowed_stop
     for sig in STOP_SIGNALS:
         signal.signal(sig, stop)
 
@@ -60,13 +79,16 @@ def stop_on_signals() -> None:
 @contextmanager
 def preparing(say: Callable[[str], None], what: str, after_s: float = 1.0):
     """Say `what` if the block is still running after `after_s` (compiling on a first start), and how long it took;
-    a warm start says nothing."""
+    a warm start says nothing. A stop that came meanwhile and was swallowed by the compiler's callbacks
+    (stop_requested) is raised when the block ends."""
     started = time.monotonic()
     timer = threading.Timer(after_s, say, (f"{what} (once: the compiled code is cached for the next start) ...",))
     timer.daemon = True
     timer.start()
     try:
         yield
+        if _stop_requested:
+            raise KeyboardInterrupt
     finally:
         timer.cancel()
         if time.monotonic() - started > after_s:

@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadsitl.atmosphere import STANDARD_GRAVITY
 from quadsitl.geodesy import GeoPoint
 from quadsitl.mavlink import Address, Spin, UdpLink
+from quadsitl.process import stop_requested
 from quadsitl.rotations import quat_to_dcm
 from sitl.sensors import SensorSuite
 from sitl.vehicle import Plant
@@ -395,6 +396,8 @@ class HilServer:
             self.frame = self.sensors.sample_plant(self.time_us, self.plant)
         try:
             while end_us is None or self.time_us < end_us:
+                if stop_requested():  # a stop whose KeyboardInterrupt a callback swallowed
+                    raise KeyboardInterrupt
                 if self.link.remote is None and c.lockstep:
                     self._wait_for_peer()
                     pace.restart(self.time_us)
