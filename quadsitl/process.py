@@ -45,13 +45,34 @@ def ignore_stop_signals() -> None:
 
 
 _stop_requested = False
+DEFER_S = 0.01  # how soon a stop deferred out of llvmlite's code looks again
 
 
 def stop_requested() -> bool:
     """A stop signal has come. Its KeyboardInterrupt may have been swallowed: raised while Python ran a callback for
-    C code (llvmlite's, while numba compiles; a __del__), it goes to sys.unraisablehook, not to the main loop. So
-    `preparing` and the frame loops look here too."""
+    C code (a __del__, a ctypes callback), it goes to sys.unraisablehook, not to the main loop. So `preparing` and
+    the frame loops look here too."""
     return _stop_requested
+
+
+def _in_llvmlite(frame) -> bool:
+    """Is Python running llvmlite's code (numba compiling)? LLVM calls back into it through ctypes, and a
+    KeyboardInterrupt raised in such a callback is swallowed, and leaves numba's compiled library without its object
+    code (later: "RuntimeError: no compiled object yet for <Library 'frame'>")."""
+    while frame is not None:
+        if "llvmlite" in frame.f_code.co_filename:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _stop_now_or_soon(signum, frame) -> None:
+    """KeyboardInterrupt here, unless this is llvmlite's code: then again in DEFER_S (SIGALRM), until it is not."""
+    if _in_llvmlite(frame):
+        signal.signal(signal.SIGALRM, _stop_now_or_soon)
+        signal.setitimer(signal.ITIMER_REAL, DEFER_S)
+        return
+    raise KeyboardInterrupt
 
 
 def _quiet_swallowed_stop(unraisable) -> None:
@@ -63,13 +84,14 @@ def _quiet_swallowed_stop(unraisable) -> None:
 def stop_on_signals() -> None:
     """SIGINT (Ctrl-C) and SIGTERM stop the process as Ctrl-C does: KeyboardInterrupt in the main thread, once. Both
     do nothing from then on, so that a second Ctrl-C (or `up`'s SIGTERM after a terminal's Ctrl-C reached the whole
-    process group) cannot cut the way out short: the `finally` blocks stop the loops and finish the logs."""
+    process group) cannot cut the way out short: the `finally` blocks stop the loops and finish the logs. While numba
+    compiles, the KeyboardInterrupt waits until Python is out of llvmlite's code (a few milliseconds)."""
 
     def stop(signum, frame):
         global _stop_requested
         _stop_requested = True
         ignore_stop_signals()
-        raise KeyboardInterrupt
+        _stop_now_or_soon(signum, frame)
 
     sys.unraisablehook = _quiet_swallowed_stop
     for sig in STOP_SIGNALS:
