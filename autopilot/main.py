@@ -162,9 +162,6 @@ class Autopilot:
         else's datagrams); of several sensor frames, only the newest is flown (the others are counted and said once:
         the autopilot fell behind)."""
         batch = [msg for msg, _ in self.hil.receive()]
-        if len(batch) == 1:  # a lockstep frame (or a message alone): nothing to choose between
-            self.handle(batch[0])
-            return
         newest = max((i for i, m in enumerate(batch) if _is_sensor_frame(m)), default=None)
         for i, msg in enumerate(batch):
             if i != newest and _is_sensor_frame(msg):  # older, or the same frame twice (resent)

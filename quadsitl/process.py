@@ -101,7 +101,7 @@ def stop_on_signals() -> None:
 @contextmanager
 def preparing(say: Callable[[str], None], what: str, after_s: float = 1.0):
     """Say `what` if the block is still running after `after_s` (compiling on a first start), and how long it took;
-    a warm start says nothing. A stop that came meanwhile and was swallowed by the compiler's callbacks
+    a warm start says nothing. A stop that came meanwhile and was swallowed by a callback from C code
     (stop_requested) is raised when the block ends."""
     started = time.monotonic()
     timer = threading.Timer(after_s, say, (f"{what} (once: the compiled code is cached for the next start) ...",))
