@@ -20,7 +20,10 @@ from quadsitl.mavlink import codec
 from tools.launch import free_udp_port
 from tools.simulation import Simulation
 
-HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e38, -1e38, 3.4028234e38, 1.4e-45, -1.4e-45)
+NONSENSE_FLOATS = (math.nan, math.inf, -math.inf, 1e38, -1e38, 3.4028234e38)  # no field means these as numbers
+# the smallest float is nonsense as a speed but a legal zero as a position: a DO_REPOSITION to 0 m is obeyed (as PX4
+# and ArduPilot obey it), so the flood, whose vehicle must not move, sends NONSENSE_FLOATS only
+HOSTILE_FLOATS = NONSENSE_FLOATS + (1.4e-45, -1.4e-45)
 INT_LIMITS = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
               "uint32_t": (0, 2 ** 32 - 1), "int32_t": (-2 ** 31, 2 ** 31 - 1), "uint64_t": (0, 2 ** 64 - 1),
               "int64_t": (-2 ** 63, 2 ** 63 - 1)}
@@ -79,8 +82,8 @@ def _copy(template, **changes):
     return type(template)(**{**fields, **changes})
 
 
-def variants(template):
-    """The template with one field at a time hostile: each float field every HOSTILE_FLOATS value, each integer
+def variants(template, floats=HOSTILE_FLOATS):
+    """The template with one field at a time hostile: each float field every value of `floats`, each integer
     field its type's limits, each array element likewise, char fields random bytes."""
     rng = random.Random(template.get_msgId())
     for name, kind in zip(template.fieldnames, template.fieldtypes):
@@ -90,7 +93,7 @@ def variants(template):
         if kind == "char":
             candidates = [bytes(rng.randrange(256) for _ in range(16)), b"\xff" * 16, b""]
         elif kind in ("float", "double"):
-            candidates = HOSTILE_FLOATS
+            candidates = floats
         else:
             candidates = INT_LIMITS[kind]
         for bad in candidates:
@@ -232,6 +235,24 @@ def test_refusals_are_rate_limited_and_the_rest_counted():
 
 
 # --- the flood, against the real processes ----------------------------------------------------------------------
+def _broken_frames(valid: list[bytes], rng: random.Random, count: int) -> list[bytes]:
+    """Valid frames with one to three bytes changed, kept only where the checksum catches it. One in ~65,000
+    survives its 16-bit CRC; that one is a valid message with random values, which a vehicle obeys (a mutated
+    altitude is still an altitude), so it does not belong in a flood that the vehicle must hover through."""
+    out = []
+    while len(out) < count:
+        frame = bytearray(rng.choice(valid))
+        for _ in range(rng.randrange(1, 4)):
+            frame[rng.randrange(len(frame))] = rng.randrange(256)
+        try:
+            decoded = codec(1, 1).parse_buffer(bytes(frame)) or []
+        except Exception:  # pymavlink raises for some broken headers: broken it is
+            decoded = []
+        if not any(type(m).__name__ not in ("MAVLink_bad_data", "MAVLink_unknown") for m in decoded):
+            out.append(bytes(frame))
+    return out
+
+
 def _rss_kib(pid: int) -> int:
     with open(f"/proc/{pid}/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
@@ -283,20 +304,15 @@ def test_a_hovering_vehicle_survives_a_flood_of_hostile_ground_input():
         families = {}
         for template in templates(commands):
             families.setdefault(template.get_type(), []).extend(
-                _frame(m, mav) for m in [template, *variants(template)] if packs(m))
+                _frame(m, mav) for m in [template, *variants(template, NONSENSE_FLOATS)] if packs(m))
         valid = [f for frames in families.values() for f in frames]
+        broken = _broken_frames(valid, rng, 20_000)
 
         def random_bytes():
             return bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
 
-        def mutated():
-            frame = bytearray(rng.choice(valid))
-            for _ in range(rng.randrange(1, 4)):
-                frame[rng.randrange(len(frame))] = rng.randrange(256)
-            return bytes(frame)
-
         sent, deviation = 0, 0.0
-        plan = [("random bytes", random_bytes), ("mutated frames", mutated)] + [
+        plan = [("random bytes", random_bytes), ("mutated frames", lambda: rng.choice(broken))] + [
             (kind, (lambda frames=frames: rng.choice(frames))) for kind, frames in families.items()]
         for kind, make in plan:
             end = time.monotonic() + (2.0 if kind in ("random bytes", "mutated frames") else 0.4)
