@@ -234,6 +234,29 @@ def test_refusals_are_rate_limited_and_the_rest_counted():
     ap.hil.close()
 
 
+def test_a_refusal_reads_whole_in_pymavlink():
+    # pymavlink (MAVProxy, DroneKit) decodes STATUSTEXT as ASCII: "±360 °" arrived as "��360 ��", and a
+    # chunk cut at 50 characters but sent as its first 50 bytes lost the rest ("otside")
+    from autopilot.commander import Event
+    from tools.simulation.ground import GroundLink
+
+    ap = _autopilot()
+    sent, ground, wire = [], GroundLink(), codec(1, 1)
+    ap.gcs.send = lambda msg, *args, **kwargs: sent.append(msg)
+    said = {"DO_REPOSITION refused: param5 latitude 214.748° outside -90..90°, yaw ±360°":
+            "DO_REPOSITION refused: param5 latitude 214.748 deg outside -90..90 deg, yaw +/-360 deg",
+            "x" * 100: "x" * 100,  # two full chunks, then an empty one that ends it
+            "ok → 2 m/s² ✓": "ok -> 2 m/s^2 ?"}
+    for text in said:
+        ap.gcs.statustext(Event(0, M.MAV_SEVERITY_WARNING, text))
+    for msg in sent:
+        ground._note("STATUSTEXT", wire.parse_buffer(msg.pack(codec(1, 1)))[0])
+    assert ground.statustexts == list(said.values())
+    assert [len(m._text_raw) for m in sent[1:5]] == [36, 50, 50, 0]
+    ap.gcs.close()
+    ap.hil.close()
+
+
 # --- the flood, against the real processes ----------------------------------------------------------------------
 def _broken_frames(valid: list[bytes], rng: random.Random, count: int) -> list[bytes]:
     """Valid frames with one to three bytes changed, kept only where the checksum catches it. One in ~65,000

@@ -19,7 +19,12 @@ from quadsitl.mavlink import Address, LinkUrl, UdpLink
 PEER_MEMORY_S = 10.0  # keep sending telemetry to a peer this long after it last spoke
 PEERS_PER_LINK = 8  # telemetry goes to at most this many peers of a link: HEARTBEAT senders first, newest first
 PEER_STATE_PER_LINK = 64  # senders remembered per link (least recently heard forgotten first)
-MAX_STATUSTEXT = 50
+MAX_STATUSTEXT = 50  # bytes of text in one STATUSTEXT
+# STATUSTEXT goes out as ASCII: pymavlink (MAVProxy, DroneKit) decodes the field as ASCII, so the few symbols our texts
+# use are spelled out, and anything else becomes "?" rather than two bytes of "��"
+ASCII_SPELLING = str.maketrans({"°": " deg", "±": "+/-", "→": "->", "←": "<-", "−": "-", "–": "-", "µ": "u",
+                                "×": "x", "·": "*", "≤": "<=", "≥": ">=", "≈": "~", "²": "^2", "³": "^3",
+                                "…": "..."})
 STREAM_STAGGER_US = 4_000  # a link's streams start this far apart (one 250 Hz frame), so no frame sends them all
 # The ground links' share of a frame: a burst waits in the socket for the next frames; a flood (the share used up
 # frame after frame) is read and dropped (counted), never queued by us, so it costs the control loop a bounded time
@@ -290,14 +295,18 @@ class GroundInterface:
         self.send(msg, source[0], source[1])
 
     def statustext(self, event) -> None:
-        text = event.text
-        chunks = [text[i:i + MAX_STATUSTEXT] for i in range(0, len(text), MAX_STATUSTEXT)] or [""]
-        ident = 0
-        if len(chunks) > 1:  # MAVLink 2 chunked STATUSTEXT: one id for all the pieces
-            self._statustext_id = self._statustext_id % 0xFFFF + 1
-            ident = self._statustext_id
+        text = event.text.translate(ASCII_SPELLING).encode("ascii", "replace")
+        if len(text) <= MAX_STATUSTEXT:
+            self.send(mavlink.MAVLink_statustext_message(event.severity, text, 0, 0))
+            return
+        # MAVLink 2 chunked STATUSTEXT: one id for all the pieces; a piece with a null (shorter than 50 bytes, or an
+        # empty one after a text of an exact multiple of 50) is the last
+        self._statustext_id = self._statustext_id % 0xFFFF + 1
+        chunks = [text[i:i + MAX_STATUSTEXT] for i in range(0, len(text), MAX_STATUSTEXT)]
+        if len(chunks[-1]) == MAX_STATUSTEXT:
+            chunks.append(b"")
         for k, chunk in enumerate(chunks):
-            self.send(mavlink.MAVLink_statustext_message(event.severity, chunk.encode()[:50], ident, k))
+            self.send(mavlink.MAVLink_statustext_message(event.severity, chunk, self._statustext_id, k))
 
     def refusal(self, kind: str, text: str) -> None:
         """Say why something a peer sent was refused: at most REFUSALS_PER_S a second per kind (the count of the
