@@ -142,3 +142,4 @@ def test_campaign_on_a_local_ray_instance_gathers_the_logs(tmp_path):
     for task in local:
         report = json.loads((out / "runs" / f"{task.index:03d}" / "report.json").read_text())
         assert report["seed"] == task.seed and report["parameters"]["mass_scale"] == task.parameters["mass_scale"]
+        assert report["run"]["niceness"] == 0  # Ray's workers run at nice 15 unless told: flights crawl under load

@@ -263,6 +263,8 @@ def fly_task(task: RunTask) -> dict:
             if report.get("run") is not None:
                 report["run"]["reflown_for_logs"] = True
                 report["run"]["same_as_first_flight"] = _same_result(first, report)
+        if report.get("run") is not None:
+            report["run"]["niceness"] = os.nice(0)  # a worker's priority, its flights' (Ray's default is 15)
         files = {}
         for f in sorted(scratch.iterdir()):
             if f.name == "report.json" or f.is_dir():
@@ -327,7 +329,9 @@ class RayPool:
         self.ray = ray
         kwargs = {"include_dashboard": False, "log_to_driver": False, "ignore_reinit_error": True}
         if address == "local":
-            ray.init(**kwargs)
+            # Ray runs its workers at nice 15 (RAY_worker_niceness): beside anything at normal priority a flight, a
+            # child of its worker, then crawls (×0.18 in lockstep beside two CPU hogs, against ×10 at nice 0)
+            ray.init(_system_config={"worker_niceness": 0}, **kwargs)
         else:
             try:
                 ray.init(address=address, **kwargs)
