@@ -243,7 +243,7 @@ def test_a_refusal_reads_whole_in_pymavlink():
     ap = _autopilot()
     sent, ground, wire = [], GroundLink(), codec(1, 1)
     ap.gcs.send = lambda msg, *args, **kwargs: sent.append(msg)
-    said = {"DO_REPOSITION refused: param5 latitude 214.748° outside -90..90°, yaw ±360°":
+    said = {"DO_REPOSITION refused: param5 latitude 214.748° outside -90..90°, yaw ±360 °":
             "DO_REPOSITION refused: param5 latitude 214.748 deg outside -90..90 deg, yaw +/-360 deg",
             "x" * 100: "x" * 100,  # two full chunks, then an empty one that ends it
             "ok → 2 m/s² ✓": "ok -> 2 m/s^2 ?"}

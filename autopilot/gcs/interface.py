@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import select
 import time
 from collections import OrderedDict, deque
@@ -21,8 +22,9 @@ PEERS_PER_LINK = 8  # telemetry goes to at most this many peers of a link: HEART
 PEER_STATE_PER_LINK = 64  # senders remembered per link (least recently heard forgotten first)
 MAX_STATUSTEXT = 50  # bytes of text in one STATUSTEXT
 # STATUSTEXT goes out as ASCII: pymavlink (MAVProxy, DroneKit) decodes the field as ASCII, so the few symbols our texts
-# use are spelled out, and anything else becomes "?" rather than two bytes of "��"
-ASCII_SPELLING = str.maketrans({"°": " deg", "±": "+/-", "→": "->", "←": "<-", "−": "-", "–": "-", "µ": "u",
+# use are spelled out (a degree sign, with or without a space before it, as " deg"), and anything else becomes "?"
+# rather than two replacement characters
+ASCII_SPELLING = str.maketrans({"±": "+/-", "→": "->", "←": "<-", "−": "-", "–": "-", "µ": "u",
                                 "×": "x", "·": "*", "≤": "<=", "≥": ">=", "≈": "~", "²": "^2", "³": "^3",
                                 "…": "..."})
 STREAM_STAGGER_US = 4_000  # a link's streams start this far apart (one 250 Hz frame), so no frame sends them all
@@ -295,7 +297,7 @@ class GroundInterface:
         self.send(msg, source[0], source[1])
 
     def statustext(self, event) -> None:
-        text = event.text.translate(ASCII_SPELLING).encode("ascii", "replace")
+        text = re.sub(" ?°", " deg", event.text).translate(ASCII_SPELLING).encode("ascii", "replace")
         if len(text) <= MAX_STATUSTEXT:
             self.send(mavlink.MAVLink_statustext_message(event.severity, text, 0, 0))
             return
