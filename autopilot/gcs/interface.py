@@ -298,17 +298,15 @@ class GroundInterface:
 
     def statustext(self, event) -> None:
         text = re.sub(" ?°", " deg", event.text).translate(ASCII_SPELLING).encode("ascii", "replace")
-        if len(text) <= MAX_STATUSTEXT:
-            self.send(mavlink.MAVLink_statustext_message(event.severity, text, 0, 0))
-            return
-        # MAVLink 2 chunked STATUSTEXT: one id for all the pieces; a piece with a null (shorter than 50 bytes, or an
-        # empty one after a text of an exact multiple of 50) is the last
-        self._statustext_id = self._statustext_id % 0xFFFF + 1
-        chunks = [text[i:i + MAX_STATUSTEXT] for i in range(0, len(text), MAX_STATUSTEXT)]
-        if len(chunks[-1]) == MAX_STATUSTEXT:
-            chunks.append(b"")
+        chunks = [text[i:i + MAX_STATUSTEXT] for i in range(0, len(text), MAX_STATUSTEXT)] or [b""]
+        ident = 0
+        if len(chunks) > 1:  # MAVLink 2 chunked STATUSTEXT: one id for all the pieces; a piece with a null (shorter
+            # than 50 bytes, or an empty one after a text of an exact multiple of 50) is the last
+            self._statustext_id = ident = self._statustext_id % 0xFFFF + 1
+            if len(chunks[-1]) == MAX_STATUSTEXT:
+                chunks.append(b"")
         for k, chunk in enumerate(chunks):
-            self.send(mavlink.MAVLink_statustext_message(event.severity, chunk, self._statustext_id, k))
+            self.send(mavlink.MAVLink_statustext_message(event.severity, chunk, ident, k))
 
     def refusal(self, kind: str, text: str) -> None:
         """Say why something a peer sent was refused: at most REFUSALS_PER_S a second per kind (the count of the
